@@ -1,0 +1,189 @@
+"""The ``pipeline`` command. Exit codes: 0 ok, 1 assembly failed or guard stopped,
+2 invalid input (nothing run, nothing written), 3 infrastructure fault."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from .errors import EXIT_INVALID, PipelineError, UserInputError
+from .plugins import get_plugins
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def fail(exc: PipelineError) -> None:
+    """Print a user-facing error (no traceback) and exit with its code."""
+    if isinstance(exc, UserInputError):
+        n = len(exc.issues)
+        for issue in exc.issues:
+            err_console.print(str(issue), markup=False, highlight=False)
+        if n > 1:
+            err_console.print(f"{n} problems found", markup=False)
+    else:
+        err_console.print(f"error: {exc}", markup=False, highlight=False)
+    sys.exit(exc.exit_code)
+
+
+class PipelineGroup(click.Group):
+    """Adds plugin commands on first use and maps PipelineError to exit codes."""
+
+    _plugins_added = False
+
+    def _add_plugin_commands(self) -> None:
+        if not self._plugins_added:
+            self._plugins_added = True
+            try:
+                get_plugins().pm.hook.pipeline_register_commands(cli=self)
+            except PipelineError as exc:
+                fail(exc)
+
+    def list_commands(self, ctx):
+        self._add_plugin_commands()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx, name):
+        self._add_plugin_commands()
+        return super().get_command(ctx, name)
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except PipelineError as exc:
+            fail(exc)
+
+
+@click.group(cls=PipelineGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="earphone-cell")
+def cli() -> None:
+    """earphone-cell: run, validate and inspect robot-cell recipes."""
+
+
+def _load(recipe: str, overrides: tuple[str, ...] = ()):
+    from .recipe import load_recipe
+
+    return load_recipe(recipe, get_plugins().registry, list(overrides))
+
+
+@cli.command()
+@click.argument("recipe", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="run folder (default runs/<recipe name>)")
+@click.option("--seed", type=int, default=None, help="override the recipe's seed")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="override a recipe value")
+def run(recipe: str, out_dir: str | None, seed: int | None, overrides: tuple[str, ...]) -> None:
+    """Run RECIPE end to end and write OUT/report.json."""
+    from .engine import Engine
+
+    loaded = _load(recipe, overrides)
+    out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
+    code, report = Engine(loaded, get_plugins(), out, seed).run()
+    _print_report(report, out)
+    sys.exit(code)
+
+
+def _print_report(report: dict, out: Path) -> None:
+    table = Table(title=f"run {report['recipe']}", show_header=True)
+    table.add_column("stage")
+    table.add_column("plugin")
+    table.add_column("wall s", justify="right")
+    for s in report["stages"]:
+        table.add_row(s["name"], s["plugin"], f"{s['wall_s']:.3f}")
+    console.print(table)
+    for p in report["phases"]:
+        console.print(f"  phase {p['name']}: {p['start_s']:.3f} -> {p['end_s']:.3f} s (robot time)")
+    ct = report["cycle_time_s"]
+    theta = report["theta_deg"]
+    console.print(
+        f"success: {report['success']}  cycle_time_s: {ct if ct is None else round(ct, 3)}  "
+        f"theta_deg: {theta if theta is None else round(theta, 2)}  safety events: {len(report['safety_events'])}"
+    )
+    if report.get("failure"):
+        console.print(f"failure: {report['failure']}", markup=False)
+    for ev in report["safety_events"]:
+        console.print(f"  safety: {ev}", markup=False)
+    console.print(f"report: {out / 'report.json'}")
+
+
+@cli.command()
+@click.argument("recipes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE")
+def validate(recipes: tuple[str, ...], overrides: tuple[str, ...]) -> None:
+    """Validate RECIPES (structure, plugin parameters, stage chain) without running them."""
+    from .errors import RecipeError
+
+    issues = []
+    for r in recipes:
+        try:
+            _load(r, overrides)
+            console.print(f"{r}: ok", markup=False)
+        except RecipeError as exc:
+            issues += exc.issues
+    if issues:
+        fail(RecipeError(issues))
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="machine-readable output")
+def plugins(as_json: bool) -> None:
+    """List installed plugins: name, kind, providing package and version."""
+    reg = get_plugins().registry
+    rows = [(i.kind, i.name, "stage", i.provider, i.description) for i in reg.stages.values()]
+    rows += [(i.kind, i.name, "backend", i.provider, i.description) for i in reg.backends.values()]
+    rows.sort()
+    if as_json:
+        click.echo(json.dumps([dict(zip(("kind", "name", "type", "provider", "description"), r)) for r in rows],
+                              indent=2))
+        return
+    table = Table(title="installed plugins")
+    for col in ("kind", "name", "type", "provider", "description"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(*r)
+    console.print(table)
+
+
+@cli.command()
+@click.option("--markdown", "markdown", type=click.Path(dir_okay=False), default=None,
+              help="write the Markdown recipe reference to this file instead")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="write the JSON Schema to a file")
+def schema(markdown: str | None, out: str | None) -> None:
+    """Print the JSON Schema of recipes, including every installed plugin's parameters."""
+    from .engine import write_atomic
+    from .schema import recipe_json_schema, recipe_markdown
+
+    reg = get_plugins().registry
+    if markdown:
+        write_atomic(Path(markdown), recipe_markdown(reg))
+        console.print(f"wrote {markdown}")
+        return
+    text = json.dumps(recipe_json_schema(reg), indent=2) + "\n"
+    if out:
+        write_atomic(Path(out), text)
+    else:
+        click.echo(text, nl=False)
+
+
+def main() -> None:
+    try:
+        cli.main(standalone_mode=False)
+    except click.exceptions.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(EXIT_INVALID)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except PipelineError as exc:
+        fail(exc)
+
+
+if __name__ == "__main__":
+    main()

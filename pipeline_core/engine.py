@@ -1,0 +1,267 @@
+"""The engine: build backends, run stages in order, always shut down, write the report."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .errors import EXIT_FAILED, EXIT_OK, InfrastructureError, PipelineError, SafetyStop, StageFailed
+from .plugins import Plugins
+from .recipe import LoadedRecipe
+from .registry import StageInfo
+
+REPORT_SCHEMA_VERSION = 1
+
+
+def write_atomic(path: Path, data: bytes | str) -> None:
+    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass
+class BackendContext:
+    """Handed to backend factories. ``shared`` lets several backends use one resource
+    (the simulated cell's MuJoCo world); ``exit_stack`` closes what they open."""
+
+    seed: int
+    recipe_dir: Path
+    variant: Any
+    exit_stack: contextlib.ExitStack
+    backend_params: dict[str, Any] = field(default_factory=dict)
+    _shared: dict[str, Any] = field(default_factory=dict)
+
+    def shared(self, key: str, factory: Callable[[], Any]) -> Any:
+        """Return the resource under ``key``, creating it with ``factory()`` the first time.
+        A resource with ``close()`` is closed when the run ends."""
+        if key not in self._shared:
+            obj = factory()
+            if hasattr(obj, "close"):
+                self.exit_stack.callback(obj.close)
+            self._shared[key] = obj
+        return self._shared[key]
+
+
+@dataclass
+class RunState:
+    success: bool | None = None
+    failure: str | None = None
+    theta_deg: float | None = None
+    cycle_start_s: float | None = None
+    cycle_end_s: float | None = None
+    phases: list[dict] = field(default_factory=list)
+    safety_events: list[dict] = field(default_factory=list)
+    max_abs_wrench: list[float] = field(default_factory=lambda: [0.0] * 6)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RunContext:
+    """What a stage sees: recipe, backends, guard, artifacts, output folder, run state."""
+
+    loaded: LoadedRecipe
+    out_dir: Path
+    seed: int
+    backends: dict[str, Any]
+    artifacts: dict[str, Any] = field(default_factory=dict)
+    guard: Any = None
+    state: RunState = field(default_factory=RunState)
+    stage: StageInfo | None = None
+
+    @property
+    def recipe(self):
+        return self.loaded.recipe
+
+    @property
+    def variant(self):
+        return self.loaded.recipe.variant
+
+    @property
+    def robot(self):
+        return self.backends.get("robot")
+
+    @property
+    def ft_sensor(self):
+        return self.backends.get("ft_sensor")
+
+    @property
+    def line_scanner(self):
+        return self.backends.get("line_scanner")
+
+    @property
+    def plc(self):
+        return self.backends.get("plc")
+
+    def rng(self, stream: str) -> np.random.Generator:
+        """A generator seeded from the run seed and ``stream``: same seed, same run."""
+        digest = int.from_bytes(stream.encode()[:16].ljust(16, b"\0"), "little")
+        return np.random.default_rng([self.seed, digest, len(stream)])
+
+    def robot_time_s(self) -> float | None:
+        robot = self.robot
+        if robot is None:
+            return None
+        try:
+            return float(robot.robot_time_s())
+        except NotImplementedError:
+            return None
+
+    def record_phase(self, name: str, start_s: float, end_s: float, **info: Any) -> None:
+        """Record a phase in robot time (seconds)."""
+        self.state.phases.append({"name": name, "start_s": float(start_s), "end_s": float(end_s), **info})
+
+    def record_wrench(self, wrench: np.ndarray) -> None:
+        """Fold a wrench sample into ``max_abs_wrench``."""
+        w = np.abs(np.asarray(wrench, dtype=float))
+        if np.all(np.isfinite(w)):
+            self.state.max_abs_wrench = [max(a, float(b)) for a, b in zip(self.state.max_abs_wrench, w)]
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, np.generic):
+        return _finite(x.item())
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    return x
+
+
+class Engine:
+    """Runs one loaded recipe."""
+
+    def __init__(self, loaded: LoadedRecipe, plugins: Plugins, out_dir: Path, seed: int | None = None):
+        self.loaded = loaded
+        self.plugins = plugins
+        self.out_dir = Path(out_dir)
+        self.seed = loaded.recipe.seed if seed is None else seed
+
+    def _build_backends(self, stack: contextlib.ExitStack) -> dict[str, Any]:
+        recipe = self.loaded.recipe
+        bctx = BackendContext(self.seed, self.loaded.recipe_dir, recipe.variant, stack,
+                              backend_params=dict(self.loaded.backend_params))
+        backends: dict[str, Any] = {}
+        for kind, params in self.loaded.backend_params.items():
+            ref = getattr(recipe.cell, kind)
+            info = self.plugins.registry.backend(kind, ref.plugin)
+            try:
+                backend = info.factory(params, bctx)
+            except PipelineError:
+                raise
+            except OSError as exc:
+                raise InfrastructureError(f"{kind} backend {ref.plugin!r} could not start: {exc}") from exc
+            if hasattr(backend, "close"):
+                stack.callback(backend.close)
+            backends[kind] = backend
+        return backends
+
+    def run(self) -> tuple[int, dict[str, Any]]:
+        """Run the recipe; return (exit code, report). Writes ``out_dir/report.json`` atomically."""
+        recipe = self.loaded.recipe
+        hook = self.plugins.pm.hook
+        stage_rows: list[dict] = []
+        ctx: RunContext | None = None
+        code = EXIT_OK
+        error: BaseException | None = None
+        t_run = time.perf_counter()
+        try:
+            with contextlib.ExitStack() as stack:
+                backends = self._build_backends(stack)
+                ctx = RunContext(self.loaded, self.out_dir, self.seed, backends)
+                if recipe.guard is not None:
+                    ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
+                    ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
+                hook.pipeline_run_start(context=ctx)
+                for ref, params in zip(recipe.stages, self.loaded.stage_params):
+                    base = self.plugins.registry.stage(ref.kind, ref.plugin)
+                    info = replace(base, instance_name=ref.key, instance_params=params)
+                    ctx.stage = info
+                    hook.pipeline_stage_start(stage=info, context=ctx)
+                    t0 = time.perf_counter()
+                    try:
+                        stage = info.factory(params, ctx)
+                        stage.run(ctx)
+                    except BaseException as exc:
+                        wall = time.perf_counter() - t0
+                        stage_rows.append({"name": ref.key, "kind": ref.kind, "plugin": ref.plugin,
+                                           "wall_s": wall, "error": f"{type(exc).__name__}: {exc}"})
+                        hook.pipeline_stage_error(stage=info, context=ctx, error=exc)
+                        raise
+                    wall = time.perf_counter() - t0
+                    stage_rows.append({"name": ref.key, "kind": ref.kind, "plugin": ref.plugin, "wall_s": wall})
+                    hook.pipeline_stage_end(stage=info, context=ctx, wall_s=wall)
+                ctx.stage = None
+                if ctx.state.success is None:
+                    ctx.state.success = True
+        except StageFailed as exc:
+            error, code = exc, EXIT_FAILED
+            if ctx:
+                ctx.state.success = False
+                ctx.state.failure = exc.reason
+        except SafetyStop as exc:
+            error, code = exc, EXIT_FAILED
+            if ctx:
+                ctx.state.success = False
+                ctx.state.failure = str(exc)
+                if exc.event not in ctx.state.safety_events:
+                    ctx.state.safety_events.append(exc.event)
+        except PipelineError as exc:
+            error, code = exc, exc.exit_code
+        except KeyboardInterrupt as exc:
+            error, code = exc, 130
+        if ctx is not None and ctx.state.success is False and code == EXIT_OK:
+            code = EXIT_FAILED
+        report = self._report(ctx, stage_rows, error, time.perf_counter() - t_run)
+        if ctx is not None:
+            hook.pipeline_run_end(context=ctx, report=report)
+        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+        return code, report
+
+    def _report(self, ctx: RunContext | None, stage_rows: list[dict], error: BaseException | None,
+                wall_s: float) -> dict[str, Any]:
+        st = ctx.state if ctx else RunState()
+        cycle = None
+        if st.cycle_start_s is not None and st.cycle_end_s is not None:
+            cycle = st.cycle_end_s - st.cycle_start_s
+        return {
+            "schema_version": REPORT_SCHEMA_VERSION,
+            "pipeline_version": __version__,
+            "recipe": self.loaded.recipe.name,
+            "recipe_path": self.loaded.path,
+            "seed": self.seed,
+            "success": bool(st.success) if error is None or isinstance(error, (StageFailed, SafetyStop)) else False,
+            "failure": st.failure or (f"{type(error).__name__}: {error}" if error else None),
+            "cycle_time_s": cycle,
+            "wall_s": wall_s,
+            "stages": stage_rows,
+            "phases": st.phases,
+            "theta_deg": st.theta_deg,
+            "safety_events": st.safety_events,
+            "max_abs_wrench": st.max_abs_wrench,
+            "extra": dict(st.extra),
+        }

@@ -1,0 +1,83 @@
+"""Errors and the exit codes they map to (see docs/architecture.md, "Exit codes")."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # the run completed but the assembly failed, or the guard stopped it
+EXIT_INVALID = 2  # invalid input: nothing run, nothing written
+EXIT_INFRA = 3  # infrastructure fault: backend or link down
+
+
+@dataclass(frozen=True)
+class Issue:
+    """One problem found in user input, located as ``PATH:LINE:COL: field: message``."""
+
+    path: str
+    line: int | None
+    col: int | None
+    field: str
+    message: str
+
+    def __str__(self) -> str:
+        loc = self.path
+        if self.line is not None:
+            loc += f":{self.line}:{self.col if self.col is not None else 1}"
+        field = f" {self.field}:" if self.field else ""
+        return f"{loc}:{field} {self.message}"
+
+
+class PipelineError(Exception):
+    """Base class of every error the CLI turns into an exit code."""
+
+    exit_code = EXIT_INFRA
+
+
+class UserInputError(PipelineError):
+    """Bad recipe, data file, CLI argument or peer reply. Exit code 2, no traceback."""
+
+    exit_code = EXIT_INVALID
+
+    def __init__(self, issues: list[Issue] | str):
+        if isinstance(issues, str):
+            issues = [Issue("<input>", None, None, "", issues)]
+        self.issues = list(issues)
+        super().__init__("\n".join(str(i) for i in self.issues))
+
+
+class RecipeError(UserInputError):
+    """A recipe failed validation; ``issues`` holds every problem found, not the first only."""
+
+
+class PluginError(PipelineError):
+    """A plugin is broken: unknown hook, duplicate registration, bad registration call."""
+
+    exit_code = EXIT_INVALID
+
+
+class InfrastructureError(PipelineError):
+    """A backend or link is down or misbehaving (peer named in the message). Exit code 3."""
+
+    exit_code = EXIT_INFRA
+
+
+class StageFailed(PipelineError):
+    """A stage ran and decided the assembly cannot succeed (e.g. match score too low). Exit 1."""
+
+    exit_code = EXIT_FAILED
+
+    def __init__(self, reason: str, *, phase: str | None = None):
+        self.reason = reason
+        self.phase = phase
+        super().__init__(reason)
+
+
+class SafetyStop(PipelineError):
+    """The safety guard issued a protective stop. Exit 1; the event is in the report."""
+
+    exit_code = EXIT_FAILED
+
+    def __init__(self, event: dict):
+        self.event = event
+        super().__init__(f"protective stop: {event.get('rule')} in phase {event.get('phase')}: {event.get('detail', '')}")

@@ -1,0 +1,99 @@
+"""Every hook of earphone-cell, in one file, grouped by lifecycle. Prefix: ``pipeline_``.
+
+Plugins implement them with ``@pipeline_core.hookimpl`` and are found through the
+``earphone_cell`` entry-point group (built-in plugins too). tests/test_hooks.py enforces
+that every hook here has a docstring and is exercised.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import pluggy
+
+from . import PROJECT_NAME
+
+if TYPE_CHECKING:
+    import click
+
+    from .engine import RunContext
+    from .registry import Register, StageInfo
+
+hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+
+
+# --------------------------------------------------------------------------- registration
+# Called once per process, right after plugins are loaded and check_pending() passed.
+
+
+@hookspec
+def pipeline_register_stages(register: Register) -> None:
+    """Contribute stage implementations.
+
+    Called once when the plugin manager is built. Call ``register.stage(kind, name, ...)``
+    for each stage the plugin offers (kinds: scanner, matcher, regressor, phase_executor,
+    safety_guard), giving its pydantic parameter model and the artifacts it consumes and
+    produces. Returns nothing; a name registered twice is an error naming both providers.
+    """
+
+
+@hookspec
+def pipeline_register_backends(register: Register) -> None:
+    """Contribute device backends.
+
+    Called once when the plugin manager is built. Call ``register.backend(kind, name, ...)``
+    (kinds: robot, ft_sensor, line_scanner, plc) with its parameter model and factory.
+    Returns nothing.
+    """
+
+
+@hookspec
+def pipeline_register_commands(cli: click.Group) -> None:
+    """Add sub-commands to the ``pipeline`` CLI (``match``, ``teach``, ``serve``...).
+
+    Called once when the CLI starts, after registration. Use ``cli.add_command(cmd)``.
+    Returns nothing.
+    """
+
+
+# --------------------------------------------------------------------------- run lifecycle
+# Called by the engine during `pipeline run`, in this order:
+# run_start, (stage_start, stage_end | stage_error)*, run_end.
+
+
+@hookspec
+def pipeline_run_start(context: RunContext) -> None:
+    """Called once after every backend is up and before the first stage runs.
+
+    ``context`` gives the validated recipe, the backends and the output folder.
+    Returns nothing; an exception aborts the run (backends are still closed).
+    """
+
+
+@hookspec
+def pipeline_stage_start(stage: StageInfo, context: RunContext) -> None:
+    """Called before each stage runs. ``stage`` names its kind, plugin and params. Returns nothing."""
+
+
+@hookspec
+def pipeline_stage_end(stage: StageInfo, context: RunContext, wall_s: float) -> None:
+    """Called after a stage returned normally, with its wall time in seconds. Returns nothing."""
+
+
+@hookspec
+def pipeline_stage_error(stage: StageInfo, context: RunContext, error: BaseException) -> None:
+    """Called when a stage raised (stage failure, safety stop, fault, Ctrl-C).
+
+    Called before backends are shut down, so a logger can still read device state.
+    Returns nothing; the error continues to propagate.
+    """
+
+
+@hookspec
+def pipeline_run_end(context: RunContext, report: dict[str, Any]) -> None:
+    """Called once with the finished report dict, just before ``report.json`` is written.
+
+    Always called, also after a failure or a safety stop. A reporter may add keys to
+    ``report['extra']`` or write its own files into ``context.out_dir`` (atomically).
+    Returns nothing.
+    """

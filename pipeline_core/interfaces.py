@@ -1,0 +1,174 @@
+"""The device contract: what a backend (simulated or hardware) must offer.
+
+Shapes follow the devices so the same executor drives a real cell:
+
+* :class:`RobotBackend` mirrors ur_rtde's RTDEControlInterface / RTDEReceiveInterface
+  (method names, SI units: metres, radians, poses ``[x, y, z, rx, ry, rz]`` with an
+  axis-angle rotation in the base frame, ``initPeriod``/``waitPeriod`` for fixed-rate loops).
+* :class:`ForceTorqueSensor` is a stream of sequence-numbered wrench samples like ATI RDT.
+* :class:`LineScanner` returns line profiles and a point cloud in the scanner frame.
+* :class:`PlcLink` is the line's Modbus handshake seen from the PC.
+
+Task logic (stages) reaches devices only through these classes; it never touches a simulator.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class Backend(abc.ABC):
+    """Common base: every backend can be closed; the engine always closes it."""
+
+    def close(self) -> None:  # noqa: B027 - optional override
+        """Release sockets, threads or simulator memory. Called once, also after errors."""
+
+
+class RobotBackend(Backend):
+    """A UR-like arm. Names and units after ur_rtde 1.6."""
+
+    control_period_s: float = 0.002  # 500 Hz (e-Series); CB3 is 0.008
+
+    # --- control (RTDEControlInterface) ---
+    @abc.abstractmethod
+    def moveL(self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2) -> bool:
+        """Linear move in tool space to ``pose``; blocks until there or stopped."""
+
+    @abc.abstractmethod
+    def moveJ(self, q: list[float], speed: float = 1.05, acceleration: float = 1.4) -> bool:
+        """Joint move to ``q`` (rad); blocks until there or stopped."""
+
+    @abc.abstractmethod
+    def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
+        """Command a TCP velocity ``[vx, vy, vz, wx, wy, wz]`` (m/s, rad/s, base frame)."""
+
+    @abc.abstractmethod
+    def servoL(
+        self, pose: list[float], speed: float, acceleration: float, time: float, lookahead_time: float, gain: float
+    ) -> bool:
+        """Servo the TCP towards ``pose`` for one control period."""
+
+    @abc.abstractmethod
+    def stopL(self, a: float = 10.0) -> None:
+        """Decelerate to a stop."""
+
+    @abc.abstractmethod
+    def triggerProtectiveStop(self) -> bool:
+        """Protective stop: nothing moves until reset."""
+
+    @abc.abstractmethod
+    def zeroFtSensor(self) -> bool:
+        """Tare the robot's own wrench reading."""
+
+    @abc.abstractmethod
+    def initPeriod(self) -> float:
+        """Start of a control cycle (returns a token for :meth:`waitPeriod`)."""
+
+    @abc.abstractmethod
+    def waitPeriod(self, t_cycle_start: float) -> None:
+        """Wait out the rest of the control period (the simulator advances time here)."""
+
+    # --- receive (RTDEReceiveInterface) ---
+    @abc.abstractmethod
+    def getActualTCPPose(self) -> list[float]:
+        """TCP pose in the base frame, ``[x, y, z, rx, ry, rz]`` (m, rad axis-angle)."""
+
+    @abc.abstractmethod
+    def getActualQ(self) -> list[float]:
+        """Joint positions (rad)."""
+
+    @abc.abstractmethod
+    def getActualTCPForce(self) -> list[float]:
+        """Wrench at the TCP as the controller estimates it (N, N·m)."""
+
+    @abc.abstractmethod
+    def isProtectiveStopped(self) -> bool:
+        """True after a protective stop."""
+
+    @abc.abstractmethod
+    def getInverseKinematics(self, pose: list[float]) -> list[float]:
+        """Joint solution for ``pose``; raises ValueError when unreachable."""
+
+    @abc.abstractmethod
+    def getForwardKinematics(self, q: list[float]) -> list[float]:
+        """TCP pose for joints ``q``."""
+
+    def robot_time_s(self) -> float:
+        """Controller time since connection (simulated time in the sim). Used for cycle time."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class WrenchSample:
+    """One F/T record. ``wrench`` is ``[Fx, Fy, Fz, Tx, Ty, Tz]`` in N and N·m, sensor frame."""
+
+    seq: int
+    t_s: float
+    wrench: np.ndarray
+    status: int = 0  # 0 healthy (ATI RDT status word); nonzero feeds the guard
+    overload: bool = False
+
+
+class ForceTorqueSensor(Backend):
+    """A six-axis F/T sensor streaming sequence-numbered samples."""
+
+    #: rated sensing range per axis (N, N·m), Table II for the Gamma SI-130-10
+    rated_range: tuple[float, ...] = (130.0, 130.0, 400.0, 10.0, 10.0, 10.0)
+    #: overload limit per axis (N, N·m); the guard never lets a recipe go past it
+    overload_range: tuple[float, ...] = (1200.0, 1200.0, 4100.0, 79.0, 79.0, 82.0)
+
+    @abc.abstractmethod
+    def read(self) -> WrenchSample:
+        """The newest sample. Raises InfrastructureError if the stream is lost."""
+
+    @abc.abstractmethod
+    def bias(self) -> None:
+        """Software bias (tare) so the current load reads zero."""
+
+
+@dataclass
+class ScanResult:
+    """A finished line scan.
+
+    ``points_scanner_mm`` is (N, 3) in the scanner frame (mm); ``T_base_scanner`` (4x4, mm)
+    maps scanner coordinates into the robot base frame as the calibration believes it.
+    ``profiles_z_mm`` is (n_profiles, n_px) with NaN where nothing was seen.
+    """
+
+    points_scanner_mm: np.ndarray
+    T_base_scanner: np.ndarray
+    profiles_z_mm: np.ndarray | None = None
+    resolution_x_mm: float = 0.049
+    pitch_y_mm: float = 0.1
+    meta: dict = field(default_factory=dict)
+
+
+class LineScanner(Backend):
+    """A laser triangulation line scanner on a linear axis."""
+
+    @abc.abstractmethod
+    def scan(self) -> ScanResult:
+        """Run one pass over the brace and return profiles and points."""
+
+
+class PlcLink(Backend):
+    """The PC's side of the line's Modbus handshake (Section III-B, Fig. 4)."""
+
+    @abc.abstractmethod
+    def wait_for_brace(self, timeout_s: float) -> int:
+        """Block until the master PLC reports a brace in position; returns its job id."""
+
+    @abc.abstractmethod
+    def run_scan_axis(self, job_id: int, timeout_s: float) -> None:
+        """Ask the slave PLC to drive the laser along the ball screw; return when done."""
+
+    @abc.abstractmethod
+    def send_poses(self, job_id: int, poses_base_mm_rad: dict[str, list[float]], timeout_s: float) -> None:
+        """Publish solved poses to the robot side; returns when acknowledged."""
+
+    @abc.abstractmethod
+    def report_result(self, job_id: int, success: bool, code: int) -> None:
+        """Report the cycle's outcome to the master PLC."""

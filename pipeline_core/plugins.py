@@ -1,0 +1,100 @@
+"""Plugin manager: load entry points, check hooks, collect registrations.
+
+* Entry-point group ``earphone_cell`` (built-in plugins are listed there too).
+* ``EARPHONE_CELL_DISABLE_PLUGIN_AUTOLOAD=1`` skips entry-point autoloading; then only the
+  entry points named in ``EARPHONE_CELL_PLUGINS=name,name`` are loaded.
+* ``check_pending()`` runs after loading, so a misspelled ``pipeline_*`` hook fails loudly.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
+
+import pluggy
+
+from . import PROJECT_NAME, hookspecs
+from .errors import PluginError
+from .registry import Register, Registry
+
+ENV_DISABLE = "EARPHONE_CELL_DISABLE_PLUGIN_AUTOLOAD"
+ENV_PLUGINS = "EARPHONE_CELL_PLUGINS"
+
+
+@dataclass
+class Plugins:
+    """A loaded plugin manager and what its plugins registered."""
+
+    pm: pluggy.PluginManager
+    registry: Registry
+    providers: dict[str, str] = field(default_factory=dict)  # plugin name -> "dist version"
+
+
+def _provider(ep: EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    if dist is None:
+        return "?"
+    return f"{dist.metadata['Name']} {dist.version}"
+
+
+def _selected_entry_points() -> list[EntryPoint]:
+    eps = list(entry_points(group=PROJECT_NAME))
+    if os.environ.get(ENV_DISABLE, "").strip() not in ("", "0", "false", "no"):
+        wanted = {n.strip() for n in os.environ.get(ENV_PLUGINS, "").split(",") if n.strip()}
+        eps = [ep for ep in eps if ep.name in wanted]
+    # several installs of one distribution can list an entry point twice; keep one
+    seen: dict[str, EntryPoint] = {}
+    for ep in eps:
+        seen.setdefault(ep.name, ep)
+    return sorted(seen.values(), key=lambda e: e.name)
+
+
+def load_plugins(extra: list[tuple[str, Any]] | None = None) -> Plugins:
+    """Build a fresh plugin manager. ``extra`` adds (name, module-or-object) pairs (tests)."""
+    pm = pluggy.PluginManager(PROJECT_NAME)
+    pm.add_hookspecs(hookspecs)
+    providers: dict[str, str] = {}
+    for ep in _selected_entry_points():
+        try:
+            plugin = ep.load()
+        except Exception as exc:  # a broken plugin must not look like a missing one
+            raise PluginError(f"plugin {ep.name!r} ({ep.value}, from {_provider(ep)}) failed to import: {exc}") from exc
+        if pm.is_registered(plugin):
+            continue
+        pm.register(plugin, name=ep.name)
+        providers[ep.name] = _provider(ep)
+    for name, plugin in extra or []:
+        pm.register(plugin, name=name)
+        providers[name] = getattr(plugin, "__provider__", "local")
+    try:
+        pm.check_pending()
+    except pluggy.PluginValidationError as exc:
+        raise PluginError(f"plugin {exc.plugin!r} implements an unknown hook: {exc}") from exc
+
+    registry = Registry()
+    register = Register(registry)
+    for hook in (pm.hook.pipeline_register_backends, pm.hook.pipeline_register_stages):
+        # call plugin by plugin so each registration knows who made it
+        for impl in reversed(hook.get_hookimpls()):
+            register.provider = f"{impl.plugin_name} ({providers.get(impl.plugin_name, '?')})"
+            impl.function(register=register)
+    return Plugins(pm, registry, providers)
+
+
+_cached: Plugins | None = None
+
+
+def get_plugins() -> Plugins:
+    """The process-wide plugin set, loaded on first use (no import-time side effects)."""
+    global _cached
+    if _cached is None:
+        _cached = load_plugins()
+    return _cached
+
+
+def reset_plugins() -> None:
+    """Forget the cached plugin set (tests)."""
+    global _cached
+    _cached = None

@@ -1,0 +1,457 @@
+"""Recipes: YAML -> pydantic, in two phases, with every error located as PATH:LINE:COL.
+
+Phase 1 validates the outer structure (:class:`Recipe`), phase 2 each ``params`` block
+against its plugin's own model, phase 3 the stage chain (artifacts, backends, guard).
+All problems are collected and raised together as one :class:`RecipeError`.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, Field, ValidationError
+
+from .errors import Issue, RecipeError
+from .registry import BACKEND_KINDS, Registry
+from .variant import StrictModel, Variant
+from .yamlpos import Mark, Path, load_with_positions
+
+SCHEMA_VERSION = 1
+SET_FILE = "--set"
+
+
+class PluginRef(StrictModel):
+    """A plugin chosen by registry key, with its parameter block."""
+
+    plugin: str = Field(description="registry key of the plugin (see `pipeline plugins`), never an import path")
+    params: dict[str, Any] = Field(default_factory=dict, description="validated against the plugin's own model")
+
+
+class StageRef(PluginRef):
+    kind: Literal["scanner", "matcher", "regressor", "phase_executor"] = Field(description="stage kind")
+    name: str | None = Field(None, description="unique name within the recipe (default: the kind)")
+
+    @property
+    def key(self) -> str:
+        return self.name or self.kind
+
+
+class CellSpec(StrictModel):
+    """The cell's devices: each a backend plugin (simulated or hardware)."""
+
+    robot: PluginRef | None = None
+    ft_sensor: PluginRef | None = None
+    line_scanner: PluginRef | None = None
+    plc: PluginRef | None = None
+
+
+class Expect(StrictModel):
+    """What a regression recipe expects of its run (checked by `pipeline check`)."""
+
+    success: bool | None = None
+    cycle_time_s_max: float | None = Field(None, gt=0)
+    theta_error_deg_max: float | None = Field(None, gt=0)
+    peak_force_n_max: float | None = Field(None, gt=0)
+    match_score_min: float | None = Field(None, ge=0, le=1)
+    safety_events_expected: list[str] = Field(default_factory=list, description="guard rules that must trip")
+    safety_events_forbidden: bool = Field(False, description="true: any safety event fails the check")
+
+
+class Recipe(StrictModel):
+    """A recipe: one earphone variant on one cell."""
+
+    schema_version: int = Field(description=f"recipe schema version; this pipeline reads {SCHEMA_VERSION}")
+    name: str = Field(description="recipe name, for reports")
+    description: str = ""
+    extends: str | None = Field(None, description="base recipe (path relative to this file), merged under this one")
+    seed: int = Field(0, description="seed of every random source in the run")
+    variant: Variant = Field(default_factory=Variant)
+    cell: CellSpec = Field(default_factory=CellSpec)
+    guard: PluginRef | None = Field(None, description="safety guard; required whenever the cell has a robot")
+    stages: list[StageRef] = Field(min_length=1, description="stages, run in order")
+    expect: Expect | None = None
+
+
+@dataclass
+class LoadedRecipe:
+    """A validated recipe with each plugin's parameters parsed into its own model."""
+
+    recipe: Recipe
+    path: str
+    stage_params: list[BaseModel]
+    backend_params: dict[str, BaseModel]
+    guard_params: BaseModel | None
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def recipe_dir(self) -> FsPath:
+        return FsPath(self.path).resolve().parent
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _read(path: FsPath, issues: list[Issue]) -> tuple[Any, dict[Path, Mark]] | None:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        issues.append(Issue(str(path), None, None, "", "file not found"))
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        issues.append(Issue(str(path), None, None, "", f"cannot read: {exc}"))
+        return None
+    try:
+        data, pos = load_with_positions(text, str(path))
+    except yaml.YAMLError as exc:
+        m = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc)
+        issues.append(
+            Issue(str(path), m.line + 1 if m else None, m.column + 1 if m else None, "", f"invalid YAML: {problem}")
+        )
+        return None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        issues.append(Issue(str(path), 1, 1, "", f"a recipe must be a mapping, got {type(data).__name__}"))
+        return None
+    return data, pos
+
+
+def _item_key(item: Any) -> str | None:
+    if isinstance(item, dict):
+        k = item.get("name") or item.get("kind")
+        return k if isinstance(k, str) else None
+    return None
+
+
+def _merge(base: Any, child: Any, bpos: dict, cpos: dict, path: Path) -> tuple[Any, dict]:
+    """Merge ``child`` over ``base``. Mappings merge by key; lists of named stages merge by
+    name (new names appended); any other list or value is replaced."""
+    if isinstance(base, dict) and isinstance(child, dict):
+        out = dict(base)
+        pos = {p: m for p, m in bpos.items()}
+        for k, v in child.items():
+            sub_c = {p: m for p, m in cpos.items() if p[: len(path) + 1] == path + (k,)}
+            if k in base:
+                sub_b = {p: m for p, m in pos.items() if p[: len(path) + 1] == path + (k,)}
+                for p in sub_b:
+                    pos.pop(p)
+                out[k], merged = _merge(base[k], v, sub_b, sub_c, path + (k,))
+                pos.update(merged)
+            else:
+                out[k] = v
+                pos.update(sub_c)
+        return out, pos
+    if (
+        isinstance(base, list)
+        and isinstance(child, list)
+        and all(_item_key(i) for i in base + child)
+    ):
+        out = list(base)
+        pos = dict(bpos)
+        index = {_item_key(i): n for n, i in enumerate(base)}
+        for ci, item in enumerate(child):
+            sub_c = {
+                path + (0,) + p[len(path) + 1 :]: m for p, m in cpos.items() if p[: len(path) + 1] == path + (ci,)
+            }
+            key = _item_key(item)
+            ri = index.get(key)
+            if ri is None:
+                ri = len(out)
+                out.append(item)
+                index[key] = ri
+                merged_item, merged_pos = item, sub_c
+            else:
+                sub_b = {path + (0,) + p[len(path) + 1 :]: m for p, m in pos.items() if p[: len(path) + 1] == path + (ri,)}
+                for p in [p for p in pos if p[: len(path) + 1] == path + (ri,)]:
+                    pos.pop(p)
+                merged_item, merged_pos = _merge(out[ri], item, sub_b, sub_c, path + (0,))
+                out[ri] = merged_item
+            pos.update({path + (ri,) + p[len(path) + 1 :]: m for p, m in merged_pos.items()})
+        pos.setdefault(path, cpos.get(path) or bpos.get(path))
+        return out, pos
+    sub = {p: m for p, m in cpos.items()}
+    return copy.deepcopy(child), sub
+
+
+def _load_tree(path: FsPath, issues: list[Issue], chain: tuple[FsPath, ...] = ()) -> tuple[dict, dict] | None:
+    path = path.resolve() if path.exists() else path
+    if path in chain:
+        cycle = " -> ".join(str(p) for p in (*chain, path))
+        issues.append(Issue(str(chain[-1]), None, None, "extends", f"cycle in extends: {cycle}"))
+        return None
+    got = _read(path, issues)
+    if got is None:
+        return None
+    data, pos = got
+    ext = data.get("extends")
+    if ext is None:
+        return data, pos
+    m = pos.get(("extends",))
+    if not isinstance(ext, str) or not ext:
+        issues.append(Issue(str(path), m.line if m else None, m.col if m else None, "extends", "must be a file path"))
+        return None
+    base_path = (path.parent / ext)
+    if not base_path.exists():
+        issues.append(Issue(str(path), m.line if m else None, m.col if m else None, "extends", f"base recipe {ext!r} not found (looked at {base_path})"))
+        return None
+    base = _load_tree(base_path, issues, (*chain, path))
+    if base is None:
+        return None
+    bdata, bpos = base
+    bdata = {k: v for k, v in bdata.items() if k != "extends"}
+    bpos = {p: mk for p, mk in bpos.items() if not (p and p[0] == "extends")}
+    merged, mpos = _merge(bdata, data, bpos, pos, ())
+    return merged, mpos
+
+
+def _parse_set(expr: str, data: dict, pos: dict, issues: list[Issue]) -> None:
+    """Apply one ``dotted.key=value`` override; list items are addressed by name or index."""
+    if "=" not in expr:
+        issues.append(Issue(SET_FILE, None, None, expr, "expected KEY=VALUE, e.g. stages.match.params.min_score=0.8"))
+        return
+    key, _, raw = expr.partition("=")
+    parts = key.strip().split(".")
+    if not key.strip() or any(not p for p in parts):
+        issues.append(Issue(SET_FILE, None, None, expr, "empty key segment in dotted key"))
+        return
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as exc:
+        issues.append(Issue(SET_FILE, None, None, key, f"value is not valid YAML: {exc}"))
+        return
+    node: Any = data
+    concrete: list[Any] = []
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        if isinstance(node, dict):
+            if last:
+                node[part] = value
+                concrete.append(part)
+                break
+            if part not in node:
+                node[part] = {}
+            concrete.append(part)
+            node = node[part]
+        elif isinstance(node, list):
+            idx = None
+            if part.isdigit():
+                idx = int(part)
+            else:
+                for n, item in enumerate(node):
+                    if _item_key(item) == part:
+                        idx = n
+            names = [k for k in (_item_key(it) for it in node) if k]
+            if idx is None or idx >= len(node):
+                hint = difflib.get_close_matches(part, names, n=1)
+                msg = f"no list item {part!r} at {'.'.join(map(str, concrete)) or '<root>'}"
+                if hint:
+                    msg += f"; did you mean {hint[0]!r}?"
+                issues.append(Issue(SET_FILE, None, None, key, msg + f" (items: {', '.join(names) or 'by index 0..' + str(len(node) - 1)})"))
+                return
+            concrete.append(idx)
+            if last:
+                node[idx] = value
+                break
+            node = node[idx]
+        else:
+            issues.append(Issue(SET_FILE, None, None, key, f"{'.'.join(map(str, concrete))} is a value, not a mapping"))
+            return
+    p = tuple(concrete)
+    for q in [q for q in pos if q[: len(p)] == p]:
+        pos.pop(q)
+    pos[p] = Mark(f"{SET_FILE} {expr}", 0, 0)
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def _locate(pos: dict[Path, Mark], loc: Path, default_file: str) -> Mark | None:
+    for n in range(len(loc), -1, -1):
+        m = pos.get(tuple(loc[:n]))
+        if m is not None:
+            return m
+    return None
+
+
+def _unwrap(annotation: Any) -> list[Any]:
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _unwrap(typing.get_args(annotation)[0])
+    if origin in (Union, types.UnionType):
+        out: list[Any] = []
+        for a in typing.get_args(annotation):
+            out += _unwrap(a)
+        return out
+    return [annotation]
+
+
+def _model_at(model: type[BaseModel], loc: Path) -> type[BaseModel] | None:
+    """The pydantic model that holds the last key of ``loc`` (for "did you mean")."""
+    current: Any = model
+    for part in loc[:-1]:
+        nxt = None
+        for cand in _unwrap(current):
+            if isinstance(cand, type) and issubclass(cand, BaseModel) and isinstance(part, str):
+                f = cand.model_fields.get(part)
+                if f is not None:
+                    nxt = f.annotation
+                    break
+            origin = typing.get_origin(cand)
+            if origin in (list, tuple) and isinstance(part, int):
+                nxt = typing.get_args(cand)[0]
+                break
+            if origin is dict:
+                nxt = typing.get_args(cand)[1]
+                break
+        if nxt is None:
+            return None
+        current = nxt
+    for cand in _unwrap(current):
+        if isinstance(cand, type) and issubclass(cand, BaseModel):
+            return cand
+    return None
+
+
+def _issues_from(
+    err: ValidationError, model: type[BaseModel], prefix: Path, pos: dict, file: str
+) -> list[Issue]:
+    out = []
+    for e in err.errors(include_url=False):
+        loc = tuple(e["loc"])
+        # pydantic adds the union member or function name to loc; drop non-field parts
+        loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or p.startswith("function-"))))
+        full = prefix + loc
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            holder = _model_at(model, loc)
+            if holder is not None:
+                names = list(holder.model_fields)
+                close = difflib.get_close_matches(str(loc[-1]), names, n=1)
+                msg = f"unknown key {loc[-1]!r}"
+                msg += f"; did you mean {close[0]!r}?" if close else f" (allowed: {', '.join(names)})"
+        elif e["type"] == "missing":
+            msg = "required field is missing"
+        elif "input" in e and e["type"] not in ("value_error",):
+            msg += f" (got {e['input']!r})" if not isinstance(e["input"], (dict, list)) else ""
+        m = _locate(pos, full, file)
+        out.append(
+            Issue(m.file if m else file, m.line if m and m.line else None, m.col if m and m.col else None,
+                  ".".join(map(str, full)), msg)
+        )
+    return out
+
+
+def _issue_at(pos: dict, path: Path, file: str, message: str) -> Issue:
+    m = _locate(pos, path, file)
+    return Issue(m.file if m else file, m.line if m and m.line else None, m.col if m and m.col else None,
+                 ".".join(map(str, path)), message)
+
+
+# --------------------------------------------------------------------------- public
+
+
+def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | None = None) -> LoadedRecipe:
+    """Load, merge (``extends``), override (``--set``) and validate a recipe. Raises RecipeError."""
+    path = FsPath(path)
+    file = str(path)
+    issues: list[Issue] = []
+    tree = _load_tree(path, issues)
+    if tree is None:
+        raise RecipeError(issues)
+    data, pos = tree
+    for expr in overrides or []:
+        _parse_set(expr, data, pos, issues)
+    if issues:
+        raise RecipeError(issues)
+
+    sv = data.get("schema_version")
+    if isinstance(sv, int) and not isinstance(sv, bool) and sv != SCHEMA_VERSION:
+        issues.append(_issue_at(pos, ("schema_version",), file,
+                                f"schema_version {sv} is not supported; this pipeline reads {SCHEMA_VERSION}"))
+        raise RecipeError(issues)
+
+    # phase 1: outer structure
+    recipe: Recipe | None = None
+    try:
+        recipe = Recipe.model_validate(data)
+    except ValidationError as exc:
+        issues += _issues_from(exc, Recipe, (), pos, file)
+
+    # phase 2: each plugin's params against its own model (also when phase 1 failed elsewhere)
+    def check_params(kind: str, ref: Any, where: Path, is_stage: bool) -> BaseModel | None:
+        if not isinstance(ref, dict) or not isinstance(ref.get("plugin"), str):
+            return None
+        if not isinstance(kind, str) or (is_stage and kind not in ("scanner", "matcher", "regressor", "phase_executor", "safety_guard")):
+            return None
+        params = ref.get("params", {})
+        if not isinstance(params, dict):
+            return None
+        try:
+            info = registry.stage(kind, ref["plugin"]) if is_stage else registry.backend(kind, ref["plugin"])
+        except KeyError as exc:
+            issues.append(_issue_at(pos, where + ("plugin",), file, exc.args[0]))
+            return None
+        try:
+            return info.params.model_validate(params)
+        except ValidationError as exc:
+            issues.extend(_issues_from(exc, info.params, where + ("params",), pos, file))
+            return None
+
+    stages_raw = data.get("stages") if isinstance(data.get("stages"), list) else []
+    stage_params = [check_params(s.get("kind") if isinstance(s, dict) else None, s, ("stages", i), True)
+                    for i, s in enumerate(stages_raw)]
+    cell_raw = data.get("cell") if isinstance(data.get("cell"), dict) else {}
+    backend_params = {k: check_params(k, cell_raw.get(k), ("cell", k), False) for k in BACKEND_KINDS if cell_raw.get(k)}
+    guard_params = check_params("safety_guard", data.get("guard"), ("guard",), True) if data.get("guard") else None
+
+    # phase 3: the chain, checked before anything runs or connects
+    if recipe is not None:
+        issues += _check_chain(recipe, registry, pos, file)
+    if issues or recipe is None:
+        raise RecipeError(issues)
+    return LoadedRecipe(
+        recipe=recipe,
+        path=file,
+        stage_params=stage_params,  # type: ignore[arg-type]
+        backend_params={k: v for k, v in backend_params.items() if v is not None},
+        guard_params=guard_params,
+        raw=data,
+    )
+
+
+def _check_chain(recipe: Recipe, registry: Registry, pos: dict, file: str) -> list[Issue]:
+    issues: list[Issue] = []
+    configured = {k for k in BACKEND_KINDS if getattr(recipe.cell, k) is not None}
+    if recipe.cell.robot is not None and recipe.guard is None:
+        issues.append(_issue_at(pos, ("cell", "robot"), file,
+                                "a recipe that drives a robot must configure a safety guard under `guard:`"))
+    available: dict[str, str] = {}
+    seen_names: dict[str, int] = {}
+    for i, st in enumerate(recipe.stages):
+        if st.key in seen_names:
+            issues.append(_issue_at(pos, ("stages", i, "name"), file,
+                                    f"stage name {st.key!r} is used twice (stages {seen_names[st.key]} and {i}); give each a unique name"))
+        seen_names[st.key] = i
+        try:
+            info = registry.stage(st.kind, st.plugin)
+        except KeyError:
+            continue  # reported in phase 2
+        for art in sorted(info.consumes):
+            if art not in available:
+                issues.append(_issue_at(pos, ("stages", i), file,
+                                        f"stage {st.key!r} ({st.plugin}) consumes {art!r}, which no earlier stage produces"))
+        for b in sorted(info.needs_backends):
+            if b not in configured:
+                issues.append(_issue_at(pos, ("stages", i), file,
+                                        f"stage {st.key!r} ({st.plugin}) needs a {b} backend; add cell.{b}"))
+        for art in info.produces:
+            available[art] = st.key
+    return issues
