@@ -64,6 +64,10 @@ class RobotBackend(Backend):
         """Tare the robot's own wrench reading."""
 
     @abc.abstractmethod
+    def setStandardDigitalOut(self, output_id: int, signal_level: bool) -> bool:
+        """Set a digital output (RTDEIOInterface); the gripper is wired to one (close = True)."""
+
+    @abc.abstractmethod
     def initPeriod(self) -> float:
         """Start of a control cycle (returns a token for :meth:`waitPeriod`)."""
 
