@@ -1,0 +1,9 @@
+# Uses only the example plugin's stage: no robot, so no guard is required.
+schema_version: 1
+name: knn_only
+stages:
+  - kind: regressor
+    plugin: knn_theta
+    params:
+      data: taught.csv
+      k: 3
