@@ -14,8 +14,8 @@ from rich.table import Table
 from .errors import EXIT_INVALID, PipelineError, UserInputError
 from .plugins import get_plugins
 
-console = Console()
-err_console = Console(stderr=True)
+console = Console(soft_wrap=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 
 def fail(exc: PipelineError) -> None:
@@ -85,6 +85,8 @@ def run(recipe: str, out_dir: str | None, seed: int | None, overrides: tuple[str
     out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
     code, report = Engine(loaded, get_plugins(), out, seed).run()
     _print_report(report, out)
+    if code not in (0, 1) and report.get("failure"):
+        err_console.print(f"error: {report['failure']}", markup=False, highlight=False)
     sys.exit(code)
 
 

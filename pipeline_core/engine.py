@@ -16,7 +16,15 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .errors import EXIT_FAILED, EXIT_OK, InfrastructureError, PipelineError, SafetyStop, StageFailed
+from .errors import (
+    EXIT_FAILED,
+    EXIT_OK,
+    InfrastructureError,
+    PipelineError,
+    SafetyStop,
+    StageFailed,
+    UserInputError,
+)
 from .plugins import Plugins
 from .recipe import LoadedRecipe
 from .registry import StageInfo
@@ -230,6 +238,8 @@ class Engine:
                 ctx.state.failure = str(exc)
                 if exc.event not in ctx.state.safety_events:
                     ctx.state.safety_events.append(exc.event)
+        except UserInputError:
+            raise  # bad input found mid-run (a data file): exit 2, no report written
         except PipelineError as exc:
             error, code = exc, exc.exit_code
         except KeyboardInterrupt as exc:

@@ -93,7 +93,9 @@ def pipeline_stage_error(stage: StageInfo, context: RunContext, error: BaseExcep
 def pipeline_run_end(context: RunContext, report: dict[str, Any]) -> None:
     """Called once with the finished report dict, just before ``report.json`` is written.
 
-    Always called, also after a failure or a safety stop. A reporter may add keys to
+    Always called once the run started, also after a stage failure, a safety stop, a backend
+    fault or Ctrl-C; not when bad input found mid-run (a data file) aborts it with exit 2,
+    since nothing is written then. A reporter may add keys to
     ``report['extra']`` or write its own files into ``context.out_dir`` (atomically).
     Returns nothing.
     """

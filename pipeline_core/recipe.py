@@ -194,7 +194,7 @@ def _load_tree(path: FsPath, issues: list[Issue], chain: tuple[FsPath, ...] = ()
     ext = data.get("extends")
     if ext is None:
         return data, pos
-    m = pos.get(("extends",))
+    m = _locate(pos, ("extends",), str(path), value=True)
     if not isinstance(ext, str) or not ext:
         issues.append(Issue(str(path), m.line if m else None, m.col if m else None, "extends", "must be a file path"))
         return None
@@ -273,10 +273,13 @@ def _parse_set(expr: str, data: dict, pos: dict, issues: list[Issue]) -> None:
 # --------------------------------------------------------------------------- errors
 
 
-def _locate(pos: dict[Path, Mark], loc: Path, default_file: str) -> Mark | None:
+def _locate(pos: dict[Path, Mark], loc: Path, default_file: str, value: bool = False) -> Mark | None:
+    """The mark of ``loc`` or its nearest located parent; ``value`` prefers the value's position."""
     for n in range(len(loc), -1, -1):
         m = pos.get(tuple(loc[:n]))
         if m is not None:
+            if value and n == len(loc) and m.value_line is not None:
+                return Mark(m.file, m.value_line, m.value_col or 1)
             return m
     return None
 
@@ -341,7 +344,7 @@ def _issues_from(
             msg = "required field is missing"
         elif "input" in e and e["type"] not in ("value_error",):
             msg += f" (got {e['input']!r})" if not isinstance(e["input"], (dict, list)) else ""
-        m = _locate(pos, full, file)
+        m = _locate(pos, full, file, value=e["type"] not in ("extra_forbidden", "missing"))
         out.append(
             Issue(m.file if m else file, m.line if m and m.line else None, m.col if m and m.col else None,
                   ".".join(map(str, full)), msg)
@@ -349,8 +352,8 @@ def _issues_from(
     return out
 
 
-def _issue_at(pos: dict, path: Path, file: str, message: str) -> Issue:
-    m = _locate(pos, path, file)
+def _issue_at(pos: dict, path: Path, file: str, message: str, value: bool = False) -> Issue:
+    m = _locate(pos, path, file, value=value)
     return Issue(m.file if m else file, m.line if m and m.line else None, m.col if m and m.col else None,
                  ".".join(map(str, path)), message)
 
@@ -375,7 +378,8 @@ def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | N
     sv = data.get("schema_version")
     if isinstance(sv, int) and not isinstance(sv, bool) and sv != SCHEMA_VERSION:
         issues.append(_issue_at(pos, ("schema_version",), file,
-                                f"schema_version {sv} is not supported; this pipeline reads {SCHEMA_VERSION}"))
+                                f"schema_version {sv} is not supported; this pipeline reads {SCHEMA_VERSION}",
+                                value=True))
         raise RecipeError(issues)
 
     # phase 1: outer structure
@@ -397,7 +401,7 @@ def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | N
         try:
             info = registry.stage(kind, ref["plugin"]) if is_stage else registry.backend(kind, ref["plugin"])
         except KeyError as exc:
-            issues.append(_issue_at(pos, where + ("plugin",), file, exc.args[0]))
+            issues.append(_issue_at(pos, where + ("plugin",), file, exc.args[0], value=True))
             return None
         try:
             return info.params.model_validate(params)

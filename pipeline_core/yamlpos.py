@@ -13,8 +13,10 @@ Path = tuple[Any, ...]
 @dataclass(frozen=True)
 class Mark:
     file: str
-    line: int  # 1-based
+    line: int  # 1-based, of the key (or of the item, in a list)
     col: int  # 1-based
+    value_line: int | None = None  # where the value starts, for errors about the value
+    value_col: int | None = None
 
 
 def load_with_positions(text: str, file: str) -> tuple[Any, dict[Path, Mark]]:
@@ -45,7 +47,8 @@ def load_with_positions(text: str, file: str) -> tuple[Any, dict[Path, Mark]]:
                         raise yaml.constructor.ConstructorError(
                             None, None, f"duplicate key {key!r}", k_node.start_mark
                         )
-                    positions[path + (key,)] = mark(k_node)
+                    km, vm = mark(k_node), mark(v_node)
+                    positions[path + (key,)] = Mark(file, km.line, km.col, vm.line, vm.col)
                     out[key] = walk(v_node, path + (key,))
                 return out
             if isinstance(n, yaml.SequenceNode):

@@ -1,0 +1,182 @@
+"""Engine: stages run in order with typed artifacts, hooks fire, reports are atomic and complete."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import textwrap
+
+import pytest
+
+from pipeline_core import hookspecs
+from pipeline_core.engine import Engine
+from pipeline_core.errors import EXIT_FAILED, EXIT_OK, PluginError
+from pipeline_core.plugins import load_plugins
+from pipeline_core.recipe import load_recipe
+from pipeline_core import hookimpl
+
+RECIPE = """\
+schema_version: 1
+name: grid
+seed: 3
+stages:
+  - kind: scanner
+    plugin: grid_scan
+    params: {size_mm: 4, pitch_mm: 1}
+  - kind: matcher
+    plugin: centroid
+    params: {mode: median}
+"""
+
+
+def run(tmp_path, plugins, text=RECIPE, overrides=None):
+    p = tmp_path / "r.yaml"
+    p.write_text(textwrap.dedent(text))
+    loaded = load_recipe(p, plugins.registry, overrides)
+    return Engine(loaded, plugins, tmp_path / "out").run()
+
+
+def test_stages_pass_artifacts_and_report_is_complete(tmp_path, fixture_plugins):
+    code, report = run(tmp_path, fixture_plugins)
+    assert code == EXIT_OK
+    on_disk = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert on_disk["success"] is True
+    assert on_disk["extra"]["centroid_mm"] == [2.0, 2.0, 0.0]  # median of the 5x5 grid
+    for key in ("schema_version", "recipe", "success", "cycle_time_s", "stages", "phases", "theta_deg",
+                "safety_events", "max_abs_wrench"):
+        assert key in on_disk
+    assert [s["name"] for s in on_disk["stages"]] == ["scanner", "matcher"]
+    assert all(s["wall_s"] >= 0 for s in on_disk["stages"])
+    assert len(on_disk["max_abs_wrench"]) == 6
+    assert not list((tmp_path / "out").glob(".report.json.*"))  # no temp file left behind
+
+
+def test_lifecycle_hooks_fire_in_order(tmp_path, fixture_plugins):
+    run(tmp_path, fixture_plugins)
+    names = [c[0] for c in fixture_plugins.recorder.calls]
+    assert names == ["pipeline_run_start", "pipeline_stage_start", "pipeline_stage_end",
+                     "pipeline_stage_start", "pipeline_stage_end", "pipeline_run_end"]
+
+
+def test_stage_failure_exit_1_error_hook_and_report(tmp_path, fixture_plugins):
+    code, report = run(tmp_path, fixture_plugins, overrides=["stages.scanner.params.fail=true"])
+    assert code == EXIT_FAILED
+    assert report["success"] is False and "asked to fail" in report["failure"]
+    calls = fixture_plugins.recorder.calls
+    assert ("pipeline_stage_error", "scanner:StageFailed") in calls
+    assert calls[-1] == ("pipeline_run_end", "False")
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["success"] is False
+
+
+def test_backends_are_closed_after_an_error(tmp_path):
+    closed = []
+
+    class Dev:
+        def close(self):
+            closed.append(True)
+
+    from pydantic import BaseModel
+
+    class Empty(BaseModel):
+        pass
+
+    class P:
+        @hookimpl
+        def pipeline_register_backends(self, register):
+            register.backend("plc", "closing_plc", factory=lambda p, c: Dev(), params=Empty)
+
+        @hookimpl
+        def pipeline_register_stages(self, register):
+
+            class Boom:
+                def __init__(self, p, c):
+                    pass
+
+                def run(self, ctx):
+                    raise KeyboardInterrupt
+
+            register.stage("scanner", "boom", factory=Boom, params=Empty)
+
+    plugins = load_plugins(extra=[("p", P())])
+    code, report = run(tmp_path, plugins, "schema_version: 1\nname: b\ncell:\n  plc: {plugin: closing_plc}\n"
+                                          "stages:\n  - {kind: scanner, plugin: boom}\n")
+    assert closed == [True]
+    assert code == 130 and report["success"] is False
+
+
+def test_duplicate_registration_names_both_providers():
+    class A:
+        @hookimpl
+        def pipeline_register_stages(self, register):
+            from pydantic import BaseModel
+            register.stage("matcher", "same", factory=object, params=BaseModel)
+
+    with pytest.raises(PluginError) as ei:
+        load_plugins(extra=[("first_pkg", A()), ("second_pkg", A())])
+    msg = str(ei.value)
+    assert "registered twice" in msg and "first_pkg" in msg and "second_pkg" in msg
+
+
+def test_misspelled_hook_fails_loudly():
+    class Typo:
+        @hookimpl
+        def pipeline_register_stage(self, register):  # missing "s"
+            pass
+
+    with pytest.raises(PluginError, match="unknown hook"):
+        load_plugins(extra=[("typo", Typo())])
+
+
+def test_unknown_artifact_is_rejected_at_registration():
+    class Bad:
+        @hookimpl
+        def pipeline_register_stages(self, register):
+            from pydantic import BaseModel
+            register.stage("matcher", "m", factory=object, params=BaseModel, consumes={"scna"})
+
+    with pytest.raises(PluginError, match="unknown artifact 'scna'"):
+        load_plugins(extra=[("bad", Bad())])
+
+
+def test_every_hook_is_documented_and_exercised(tmp_path, fixture_plugins):
+    """Enforces the contract: each hookspec has a docstring saying when it is called, and is fired."""
+    specs = {n: f for n, f in inspect.getmembers(hookspecs, inspect.isfunction) if n.startswith("pipeline_")}
+    assert len(specs) >= 8
+    for name, fn in specs.items():
+        doc = inspect.getdoc(fn) or ""
+        assert "called" in doc.lower() and "return" in doc.lower(), f"{name}: docstring must say when/returns"
+    fired = set()
+    # lifecycle: through a run that succeeds and one that fails
+    run(tmp_path, fixture_plugins)
+    run(tmp_path, fixture_plugins, overrides=["stages.scanner.params.fail=true"])
+    fired |= {c[0] for c in fixture_plugins.recorder.calls}
+    # registration: the fixture plugin registered stages and backends through them
+    reg = fixture_plugins.registry
+    if ("scanner", "grid_scan") in reg.stages:
+        fired.add("pipeline_register_stages")
+    if ("robot", "paper_robot") in reg.backends:
+        fired.add("pipeline_register_backends")
+    # commands: a plugin-added command shows up in the CLI group
+    import click
+
+    group = click.Group()
+
+    class Cmd:
+        @hookimpl
+        def pipeline_register_commands(self, cli):
+            cli.add_command(click.Command("hello", callback=lambda: None))
+
+    load_plugins(extra=[("cmd", Cmd())]).pm.hook.pipeline_register_commands(cli=group)
+    if "hello" in group.commands:
+        fired.add("pipeline_register_commands")
+    assert set(specs) == fired, f"hooks never exercised: {set(specs) - fired}"
+
+
+def test_same_seed_same_report(tmp_path, fixture_plugins):
+    _, a = run(tmp_path, fixture_plugins)
+    _, b = run(tmp_path, fixture_plugins)
+    def strip(r):
+        extra = {k: v for k, v in r["extra"].items() if k != "recorded"}  # the recorder counts calls
+        return {k: v for k, v in r.items() if k not in ("wall_s", "stages", "extra")} | {"extra": extra}
+
+    assert strip(a) == strip(b)
