@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Set up everything on a fresh Debian machine (system packages, .venv, the package, its plugins and
+# the example plugin), then run the main job (`run`, the default) or the test suite (`test`).
+#   bash scripts/bootstrap.sh run   [extra `pipeline run` options]
+#   bash scripts/bootstrap.sh test  [extra pytest options]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mode="${1:-run}"
+[ $# -gt 0 ] && shift
+
+# System libraries: libusb for Open3D, OSMesa/EGL for offscreen rendering, venv support for Debian's Python.
+apt_pkgs=(libusb-1.0-0 libosmesa6 libegl1 libgl1 libgomp1)
+py="${PYTHON:-}"
+if [ -z "$py" ]; then
+  for cand in python3.11 python3; do command -v "$cand" >/dev/null 2>&1 && { py="$cand"; break; }; done
+fi
+if ! "$py" -c "import ensurepip, venv" >/dev/null 2>&1; then apt_pkgs+=(python3-venv python3-pip); fi
+missing=()
+for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing system packages: ${missing[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "warning: please install ${missing[*]} (needs root and apt-get)" >&2
+  fi
+fi
+
+[ -x .venv/bin/python ] || "$py" -m venv .venv
+.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade "pip>=24"
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" -e examples/earphone-cell-knn
+
+case "$mode" in
+  run)  exec .venv/bin/pipeline run recipes/left_housing.yaml "$@" ;;
+  test) exec .venv/bin/python -m pytest tests -q "$@" ;;
+  *)    echo "usage: bash scripts/bootstrap.sh [run|test] [options]" >&2; exit 2 ;;
+esac
