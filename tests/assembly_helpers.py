@@ -1,0 +1,198 @@
+"""A scripted cell for the assembly and safety tests: a kinematic robot and an F/T stream from a
+spring contact model, both implementing the pipeline_core backend interfaces.
+
+Not a stand-in for the MuJoCo cell (the end-to-end tests use that): it exists so each phase's exit
+condition and each guard rule can be driven by an exactly known sample stream.
+
+Conventions (the same the executor documents): the sensor frame is the TCP frame; the wrench is the
+one the environment applies to the tool, in that frame, torque about the TCP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline_core.interfaces import ForceTorqueSensor, RobotBackend, WrenchSample
+
+TOOL_DOWN = [0.0, 0.0, 0.0, np.pi, 0.0, 0.0]  # x y z, then tool z pointing down (rotation pi about x)
+
+
+class ScriptedRobot(RobotBackend):
+    """Kinematic TCP that integrates speedL / follows servoL, on simulated time."""
+
+    control_period_s = 0.002
+
+    def __init__(self, pose=None):
+        p = list(TOOL_DOWN if pose is None else pose)
+        self.pos = np.array(p[:3], float)
+        self.rot = Rotation.from_rotvec(p[3:])
+        self.v = np.zeros(6)
+        self.servo_target: list[float] | None = None
+        self.t = 0.0
+        self.cycle = 0
+        self.stopped = False
+        self.stop_cycle: int | None = None
+        self.motion_after_stop = 0
+        self.calls: list[tuple[int, str]] = []
+        self.dout: dict[int, bool] = {}
+        self.fail_after_cycle: int | None = None  # raise ConnectionError on any call after this cycle
+
+    def _log(self, name):
+        if self.fail_after_cycle is not None and self.cycle >= self.fail_after_cycle and name != "triggerProtectiveStop":
+            raise ConnectionError("RTDE socket closed by peer")
+        self.calls.append((self.cycle, name))
+
+    def _motion(self, name):
+        self._log(name)
+        if self.stopped:
+            self.motion_after_stop += 1
+            return False
+        return True
+
+    def moveL(self, pose, speed=0.25, acceleration=1.2):
+        if not self._motion("moveL"):
+            return False
+        self.pos, self.rot = np.array(pose[:3], float), Rotation.from_rotvec(pose[3:])
+        return True
+
+    def moveJ(self, q, speed=1.05, acceleration=1.4):
+        return self.moveL(q, speed, acceleration)
+
+    def speedL(self, xd, acceleration=0.25, time=0.0):
+        if self._motion("speedL"):
+            self.v = np.array(xd, float)
+            self.servo_target = None
+        return True
+
+    def servoL(self, pose, speed, acceleration, time, lookahead_time, gain):
+        if self._motion("servoL"):
+            self.servo_target = list(pose)
+        return True
+
+    def stopL(self, a=10.0):
+        self._log("stopL")
+        self.v = np.zeros(6)
+
+    def triggerProtectiveStop(self):
+        self.calls.append((self.cycle, "triggerProtectiveStop"))
+        if not self.stopped:
+            self.stopped, self.stop_cycle = True, self.cycle
+        self.v = np.zeros(6)
+        return True
+
+    def zeroFtSensor(self):
+        self._log("zeroFtSensor")
+        return True
+
+    def setStandardDigitalOut(self, output_id, signal_level):
+        if self._motion("setStandardDigitalOut"):
+            self.dout[output_id] = bool(signal_level)
+        return True
+
+    def initPeriod(self):
+        self._log("initPeriod")
+        return self.t
+
+    def waitPeriod(self, t_cycle_start):
+        self._log("waitPeriod")
+        dt = self.control_period_s
+        if not self.stopped:
+            if self.servo_target is not None:
+                self.pos = np.array(self.servo_target[:3], float)
+                self.rot = Rotation.from_rotvec(self.servo_target[3:])
+            else:
+                self.pos = self.pos + self.v[:3] * dt
+                self.rot = Rotation.from_rotvec(self.v[3:] * dt) * self.rot
+        self.t += dt
+        self.cycle += 1
+
+    def getActualTCPPose(self):
+        self._log("getActualTCPPose")
+        return [*self.pos.tolist(), *self.rot.as_rotvec().tolist()]
+
+    def getActualQ(self):
+        return self.getActualTCPPose()
+
+    def getActualTCPForce(self):
+        return [0.0] * 6
+
+    def isProtectiveStopped(self):
+        self._log("isProtectiveStopped")
+        return self.stopped
+
+    def getInverseKinematics(self, pose):
+        return list(pose)
+
+    def getForwardKinematics(self, q):
+        return list(q)
+
+    def robot_time_s(self):
+        return self.t
+
+
+class PlaneContact:
+    """Half-space ``(p - point)·normal < 0`` is solid; a spring pushes the TCP out along ``normal``."""
+
+    def __init__(self, point_m, normal, stiffness_n_per_mm=20.0):
+        self.point = np.asarray(point_m, float)
+        self.normal = np.asarray(normal, float) / np.linalg.norm(normal)
+        self.k_n_per_m = stiffness_n_per_mm * 1000.0
+
+    def __call__(self, robot: ScriptedRobot) -> np.ndarray:
+        pen = -float((robot.pos - self.point) @ self.normal)
+        f_base = self.normal * self.k_n_per_m * max(pen, 0.0)
+        f_tool = robot.rot.inv().apply(f_base)
+        return np.concatenate([f_tool, np.zeros(3)])
+
+
+class ScriptedSensor(ForceTorqueSensor):
+    """One fresh sample per robot cycle from ``contacts``; ``fault(cycle, sample)`` may alter or raise."""
+
+    def __init__(self, robot: ScriptedRobot, contacts=(), noise_n=0.0, seed=0,
+                 fault: Callable[[int, WrenchSample], WrenchSample] | None = None):
+        self.robot = robot
+        self.contacts = list(contacts)
+        self.noise_n = noise_n
+        self.rng = np.random.default_rng(seed)
+        self.fault = fault
+        self.offset = np.zeros(6)
+        self.raw_offset = np.zeros(6)
+        self.reads: list[int] = []
+
+    def _raw(self) -> np.ndarray:
+        w = np.zeros(6) + self.raw_offset
+        for c in self.contacts:
+            w = w + c(self.robot)
+        if self.noise_n:
+            w = w + self.rng.normal(0, self.noise_n, 6) * np.array([1, 1, 1, 0.01, 0.01, 0.01])
+        return w
+
+    def read(self) -> WrenchSample:
+        cyc = self.robot.cycle
+        self.reads.append(cyc)
+        s = WrenchSample(seq=cyc, t_s=self.robot.t, wrench=self._raw() - self.offset)
+        if self.fault is not None:
+            s = self.fault(cyc, s)
+        return s
+
+    def bias(self) -> None:
+        self.offset = self._raw()
+
+
+class FixedPredictor:
+    """A ThetaPredictor with scripted answers: a list of (theta_deg, std_deg), one per call."""
+
+    method = "scripted"
+
+    def __init__(self, answers):
+        self.answers = list(answers)
+        self.calls = 0
+
+    def predict(self, wrench):
+        W = np.atleast_2d(np.asarray(wrench, float))
+        th, sd = self.answers[min(self.calls, len(self.answers) - 1)]
+        self.calls += 1
+        return np.full(len(W), th, float), np.full(len(W), sd, float)
