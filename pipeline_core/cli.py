@@ -115,6 +115,34 @@ def _print_report(report: dict, out: Path) -> None:
 
 @cli.command()
 @click.argument("recipes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/check",
+              help="folder for the runs' reports (one sub-folder per recipe)")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE")
+def check(recipes: tuple[str, ...], out_dir: str, overrides: tuple[str, ...]) -> None:
+    """Run RECIPES and compare each report with its `expect:` block; exit 1 on any miss."""
+    from .check import run_and_compare
+
+    loaded = [_load(r, overrides) for r in recipes]  # validate all before running any
+    missed = 0
+    for path, lr in zip(recipes, loaded):
+        code, report, rows = run_and_compare(lr, get_plugins(), Path(out_dir) / lr.recipe.name)
+        if code not in (0, 1):
+            fail_exc = report.get("failure") or f"exit {code}"
+            err_console.print(f"{path}: run did not complete: {fail_exc}", markup=False)
+            sys.exit(code)
+        table = Table(title=f"check {path}")
+        for col in ("expectation", "expected", "got", "result"):
+            table.add_column(col)
+        for r in rows:
+            table.add_row(r.name, r.expected, r.got, "ok" if r.ok else "[red]MISS[/red]")
+        console.print(table)
+        missed += sum(not r.ok for r in rows)
+    console.print(f"{len(recipes)} recipe(s) checked, {missed} expectation(s) missed")
+    sys.exit(1 if missed else 0)
+
+
+@cli.command()
+@click.argument("recipes", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE")
 def validate(recipes: tuple[str, ...], overrides: tuple[str, ...]) -> None:
     """Validate RECIPES (structure, plugin parameters, stage chain) without running them."""

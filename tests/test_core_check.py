@@ -1,0 +1,62 @@
+"""`pipeline check` and the pytest plugin: a regression recipe catches a degraded parameter."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from pipeline_core.check import compare
+from pipeline_core.recipe import Expect
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "examples" / "earphone-cell-knn" / "recipes" / "taught.csv"
+
+
+def recipe(k: int, expect: str) -> str:
+    return (f"schema_version: 1\nname: knn_k{k}\nstages:\n"
+            f"  - {{kind: regressor, plugin: knn_theta, params: {{data: {DATA}, k: {k}}}}}\n{expect}")
+
+
+def test_compare_rows():
+    report = {"success": True, "cycle_time_s": 2.5, "max_abs_wrench": [1, 2, 30, 0, 0, 0],
+              "safety_events": [{"rule": "force_rate"}], "extra": {"theta_error_deg": 1.0,
+                                                                   "matches": {"left": {"score": 0.7}}}}
+    rows = compare(Expect(success=True, cycle_time_s_max=2.0, peak_force_n_max=40, theta_error_deg_max=2,
+                          match_score_min=0.8, safety_events_expected=["force_rate", "nan"]), report)
+    got = {r.name: r.ok for r in rows}
+    assert got == {"success": True, "cycle_time_s": False, "peak_force_n": True, "theta_error_deg": True,
+                   "match_score": False, "safety event force_rate": True, "safety event nan": False}
+    assert not compare(Expect(safety_events_forbidden=True), report)[0].ok
+    # a figure the run did not report is a miss, never a pass
+    assert compare(Expect(cycle_time_s_max=9), {"cycle_time_s": None})[0].ok is False
+
+
+def test_pipeline_check_table_and_exit_codes(tmp_path):
+    good = tmp_path / "good.yaml"
+    good.write_text(recipe(3, "expect: {success: true}\n"))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(recipe(3, "expect: {success: true, cycle_time_s_max: 2.0}\n"))
+    run = lambda *a: subprocess.run([sys.executable, "-m", "pipeline_core.cli", "check", *a, "--out",  # noqa: E731
+                                     str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = run(str(good))
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run(str(good), str(bad))
+    assert r.returncode == 1
+    assert "cycle_time_s" in r.stdout and "MISS" in r.stdout and "1 expectation(s) missed" in r.stdout
+
+
+def test_pytest_plugin_collects_regression_recipes(tmp_path):
+    reg = tmp_path / "regression"
+    reg.mkdir()
+    (reg / "knn_ok.yaml").write_text(recipe(3, "expect: {success: true}\n"))
+    # an expectation the run cannot meet (no guard trip happens) -> that item fails with the table
+    (reg / "knn_degraded.yaml").write_text(recipe(3, "expect: {success: true, safety_events_expected: [overload]}\n"))
+    r = subprocess.run([sys.executable, "-m", "pytest", str(reg), "-p", "no:cacheprovider", "-p", "no:dash"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                       env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    out = r.stdout + r.stderr
+    assert r.returncode == 1, out
+    assert "1 failed, 1 passed" in out
+    assert "regression recipe" in out and "safety event overload" in out and "MISS" in out
