@@ -48,6 +48,16 @@ def pipeline_register_backends(register: Register) -> None:
 
 
 @hookspec
+def pipeline_register_executors(register: Register) -> None:
+    """Contribute sweep executors (how `pipeline sweep` spreads trials: a process pool, a cluster).
+
+    Called once when the plugin manager is built. Call ``register.executor(name, factory=, params=)``;
+    ``factory(params)`` returns an object with ``map_batches(fn, batches)`` yielding results as they
+    finish. Returns nothing.
+    """
+
+
+@hookspec
 def pipeline_register_commands(cli: click.Group) -> None:
     """Add sub-commands to the ``pipeline`` CLI (``match``, ``teach``, ``serve``...).
 

@@ -75,7 +75,8 @@ def load_plugins(extra: list[tuple[str, Any]] | None = None) -> Plugins:
 
     registry = Registry()
     register = Register(registry)
-    for hook in (pm.hook.pipeline_register_backends, pm.hook.pipeline_register_stages):
+    for hook in (pm.hook.pipeline_register_backends, pm.hook.pipeline_register_stages,
+                 pm.hook.pipeline_register_executors):
         # call plugin by plugin so each registration knows who made it
         for impl in reversed(hook.get_hookimpls()):
             register.provider = f"{impl.plugin_name} ({providers.get(impl.plugin_name, '?')})"

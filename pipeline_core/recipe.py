@@ -64,6 +64,18 @@ class Expect(StrictModel):
     safety_events_forbidden: bool = Field(False, description="true: any safety event fails the check")
 
 
+class Sweep(StrictModel):
+    """Defaults for `pipeline sweep`: trial count, seed and the parameters to randomise."""
+
+    trials: int = Field(100, ge=1, le=10_000_000, description="number of trials")
+    seed: int = Field(0, description="sweep seed; trial i is seeded from (seed, i)")
+    vary: dict[str, str] = Field(
+        default_factory=dict,
+        description="dotted.key -> distribution: uniform(lo,hi), normal(mu,sigma), choice(a,b,...), "
+        "randint(lo,hi)",
+    )
+
+
 class Recipe(StrictModel):
     """A recipe: one earphone variant on one cell."""
 
@@ -77,6 +89,7 @@ class Recipe(StrictModel):
     guard: PluginRef | None = Field(None, description="safety guard; required whenever the cell has a robot")
     stages: list[StageRef] = Field(min_length=1, description="stages, run in order")
     expect: Expect | None = None
+    sweep: Sweep | None = None
 
 
 @dataclass

@@ -48,10 +48,28 @@ class BackendInfo:
     provider: str = "?"
 
 
+@dataclass(frozen=True)
+class ExecutorInfo:
+    """A registered sweep executor."""
+
+    name: str
+    params: type[BaseModel]
+    factory: Callable[..., Any]  # factory(params) -> object with map_batches(fn, batches)
+    description: str = ""
+    provider: str = "?"
+
+
 @dataclass
 class Registry:
     stages: dict[tuple[str, str], StageInfo] = field(default_factory=dict)
     backends: dict[tuple[str, str], BackendInfo] = field(default_factory=dict)
+    executors: dict[str, ExecutorInfo] = field(default_factory=dict)
+
+    def executor(self, name: str) -> ExecutorInfo:
+        try:
+            return self.executors[name]
+        except KeyError:
+            raise KeyError(self._unknown("executor", "sweep", name, list(self.executors))) from None
 
     def stage(self, kind: str, name: str) -> StageInfo:
         try:
@@ -137,6 +155,16 @@ class Register:
             other = self._registry.backends[key].provider
             raise PluginError(f"backend {kind}/{name!r} is registered twice: by {other} and by {self.provider}")
         self._registry.backends[key] = BackendInfo(kind, name, params, factory, description, self.provider)
+
+    def executor(
+        self, name: str, *, factory: Callable[..., Any], params: type[BaseModel], description: str = ""
+    ) -> None:
+        """Register a sweep executor. ``factory(params)`` returns an object with ``map_batches``."""
+        self._check_model(params, f"executor {name}")
+        if name in self._registry.executors:
+            other = self._registry.executors[name].provider
+            raise PluginError(f"executor {name!r} is registered twice: by {other} and by {self.provider}")
+        self._registry.executors[name] = ExecutorInfo(name, params, factory, description, self.provider)
 
     def _check_model(self, model: Any, what: str) -> None:
         if not (isinstance(model, type) and issubclass(model, BaseModel)):

@@ -107,3 +107,18 @@ class FixturePlugin:
     @hookimpl
     def pipeline_register_backends(self, register):
         register.backend("robot", "paper_robot", factory=lambda p, c: None, params=Strict)
+
+    @hookimpl
+    def pipeline_register_executors(self, register):
+        register.executor("inline", factory=InlineExecutor, params=Strict)
+
+
+class InlineExecutor:
+    """Runs batches in the calling process, in order."""
+
+    def __init__(self, params):
+        pass
+
+    def map_batches(self, fn, batches):
+        for b in batches:
+            yield fn(b)

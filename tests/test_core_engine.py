@@ -156,6 +156,8 @@ def test_every_hook_is_documented_and_exercised(tmp_path, fixture_plugins):
         fired.add("pipeline_register_stages")
     if ("robot", "paper_robot") in reg.backends:
         fired.add("pipeline_register_backends")
+    if "inline" in reg.executors and list(reg.executor("inline").factory(None).map_batches(len, [[1, 2]])) == [2]:
+        fired.add("pipeline_register_executors")
     # commands: a plugin-added command shows up in the CLI group
     import click
 
