@@ -1,0 +1,40 @@
+"""cellio: the cell's I/O. Modbus TCP handshakes with the PLCs and the robot (simulated and
+real), the ATI Net F/T over RDT/UDP and the UR robot over ur_rtde.
+
+Only hookimpls here; pymodbus, ur_rtde and the servers are imported when a backend is built.
+"""
+
+from __future__ import annotations
+
+from pipeline_core import hookimpl
+
+
+def _factory(name: str):
+    def build(params, bctx):
+        from . import backends
+
+        return getattr(backends, name)(params, bctx)
+
+    build.__name__ = name
+    return build
+
+
+@hookimpl
+def pipeline_register_backends(register) -> None:
+    from .params import ModbusPlcParams, NetFtParams, SimPlcParams, UrRtdeParams
+
+    register.backend("plc", "sim_plc", factory=_factory("make_sim_plc"), params=SimPlcParams,
+                     description="simulated master/slave PLC and UR registers: pymodbus servers on loopback")
+    register.backend("plc", "modbus_plc", factory=_factory("make_modbus_plc"), params=ModbusPlcParams,
+                     description="real master/slave PLC and UR Modbus server over Modbus TCP")
+    register.backend("ft_sensor", "netft", factory=_factory("make_netft"), params=NetFtParams,
+                     description="ATI Net F/T over RDT/UDP (counts per unit from netftapi2.xml or the recipe)")
+    register.backend("robot", "ur_rtde", factory=_factory("make_ur_rtde"), params=UrRtdeParams,
+                     description="UR robot via ur_rtde with watchdog and protective stop on any fault")
+
+
+@hookimpl
+def pipeline_register_commands(cli) -> None:
+    from .cli import add_serve_commands
+
+    add_serve_commands(cli)

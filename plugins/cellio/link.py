@@ -1,0 +1,149 @@
+"""The PC's side of the line's handshakes (``PlcLink``) over Modbus TCP.
+
+Every exchange is a four-phase handshake on holding registers (docs/register_map.md):
+requester writes data, then raises its trigger; the responder echoes the job id in its
+acknowledge word; the requester drops the trigger; the responder clears the acknowledge.
+The requester checks at the start of the next exchange that the acknowledge is clear.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from pipeline_core.errors import InfrastructureError, StageFailed
+from pipeline_core.interfaces import PlcLink
+
+from .params import LinkTiming
+from .peer import ModbusPeer
+from .regmap import PeerStatus, RegisterMap, encode_poses, fault_name, status_name
+
+PEER_NAMES = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
+
+
+class ModbusPlcLink(PlcLink):
+    """``PlcLink`` over three pymodbus clients: master PLC, slave PLC, robot-side registers."""
+
+    def __init__(self, endpoints: dict[str, tuple[str, int, int]], regmap: RegisterMap, timing: LinkTiming):
+        self.regmap = regmap
+        self.timing = timing
+        self.peers: dict[str, ModbusPeer] = {}
+        self._words = {p: regmap.peer_words_pdu(p) for p in PEER_NAMES}
+        self._blocks = {p: regmap.block_pdu(p) for p in PEER_NAMES}
+        self.last_job_id = 0
+        self.latencies_s: dict[str, list[float]] = {}
+        try:
+            for key, label in PEER_NAMES.items():
+                host, port, unit = endpoints[key]
+                peer = ModbusPeer(label, host, port, unit, timing)
+                self.peers[key] = peer
+                peer.connect()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ primitives
+    def state(self, peer: str) -> dict[str, int]:
+        """Read the peer's control words (one request); checks heartbeat and fault."""
+        p = self.peers[peer]
+        lo, n = self._blocks[peer]
+        regs = p.read(lo, n, f"{peer} control words")
+        st = {name: regs[addr - lo] for name, addr in self._words[peer].items()}
+        stuck_s = p.heartbeat.observe(st["heartbeat"], time.monotonic())
+        if stuck_s > self.timing.heartbeat_timeout_s:
+            raise InfrastructureError(f"{p.label}: heartbeat stuck at {st['heartbeat']} for {stuck_s:.2f} s "
+                                      f"(limit {self.timing.heartbeat_timeout_s} s): its program has stopped")
+        if st["status"] == PeerStatus.FAULT:
+            raise InfrastructureError(f"{p.label}: reports FAULT, fault code {st['fault_code']} "
+                                      f"({fault_name(st['fault_code'])})")
+        return st
+
+    def write_words(self, peer: str, values: dict[str, int]) -> None:
+        """Write named words, one request per run of adjacent addresses, in address order."""
+        items = sorted((self._words[peer][k], int(v) & 0xFFFF, k) for k, v in values.items())
+        run: list[tuple[int, int, str]] = []
+        for item in items + [(None, 0, "")]:
+            if run and (item[0] is None or item[0] != run[-1][0] + 1):
+                self.peers[peer].write(run[0][0], [v for _, v, _ in run], "/".join(k for _, _, k in run))
+                run = []
+            if item[0] is not None:
+                run.append(item)
+
+    def wait(self, peer: str, cond: Callable[[dict[str, int]], bool], timeout_s: float, what: str) -> dict[str, int]:
+        """Poll ``peer`` until ``cond(state)``; InfrastructureError naming what was awaited on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.state(peer)
+            if cond(st):
+                return st
+            if time.monotonic() >= deadline:
+                shown = ", ".join(f"{k}={v}" for k, v in st.items() if k != "heartbeat")
+                raise InfrastructureError(
+                    f"{self.peers[peer].label}: {what} not seen within {timeout_s:.2f} s "
+                    f"(status {status_name(st['status'])}; {shown})")
+            if self.timing.poll_s:
+                time.sleep(self.timing.poll_s)
+
+    def _timed(self, name: str, t0: float) -> None:
+        self.latencies_s.setdefault(name, []).append(time.perf_counter() - t0)
+
+    # ------------------------------------------------------------------ PlcLink
+    def wait_for_brace(self, timeout_s: float) -> int:
+        last = self.last_job_id
+        st = self.wait("master", lambda s: s["brace_ready"] == 1 and s["brace_job_id"] not in (0, last),
+                       timeout_s, f"a new brace (brace_ready=1 with a job id other than 0 and {last})")
+        t0 = time.perf_counter()
+        job = st["brace_job_id"]
+        self.write_words("master", {"brace_ack": job})
+        self.wait("master", lambda s: s["brace_ready"] == 0, self.timing.handshake_timeout_s,
+                  f"brace_ready dropping after brace_ack={job}")
+        self.write_words("master", {"brace_ack": 0})
+        self.last_job_id = job
+        self._timed("brace", t0)
+        return job
+
+    def run_scan_axis(self, job_id: int, timeout_s: float) -> None:
+        t0 = time.perf_counter()
+        hs = self.timing.handshake_timeout_s
+        self.wait("slave", lambda s: s["scan_ack"] == 0 and s["scan_busy"] == 0 and s["scan_done"] == 0, hs,
+                  "slave PLC idle (scan_ack=0, scan_busy=0, scan_done=0) before a new pass")
+        self.write_words("slave", {"scan_job_id": job_id})
+        self.write_words("slave", {"scan_cmd": 1})
+        self.wait("slave", lambda s: s["scan_ack"] == job_id, hs, f"scan_ack={job_id}")
+        self.wait("slave", lambda s: s["scan_done"] == job_id and s["scan_busy"] == 0, timeout_s,
+                  f"scan_done={job_id} (end of the ball-screw pass)")
+        self.write_words("slave", {"scan_cmd": 0})
+        self._timed("scan", t0)
+
+    def send_poses(self, job_id: int, poses_base_mm_rad: dict[str, list[float]], timeout_s: float) -> None:
+        try:
+            regs, mask = encode_poses(self.regmap, poses_base_mm_rad)
+        except ValueError as exc:
+            raise StageFailed(f"cannot send poses to the robot: {exc}") from None
+        t0 = time.perf_counter()
+        self.wait("robot", lambda s: s["pose_ack"] == 0, self.timing.handshake_timeout_s,
+                  "pose_ack=0 (previous pose handshake closed)")
+        start = self.regmap.pdu(self.regmap.robot.poses_start)
+        self.peers["robot"].write(start, regs, "pose block")
+        self.write_words("robot", {"pose_job_id": job_id, "pose_valid_mask": mask})
+        self.write_words("robot", {"pose_trigger": 1})
+        self.wait("robot", lambda s: s["pose_ack"] == job_id, timeout_s, f"pose_ack={job_id}")
+        self.write_words("robot", {"pose_trigger": 0})
+        self._timed("poses", t0)
+
+    def report_result(self, job_id: int, success: bool, code: int) -> None:
+        if not 0 <= int(code) <= 0xFFFF:
+            raise ValueError(f"result code {code} does not fit a 16-bit register")
+        t0 = time.perf_counter()
+        hs = self.timing.handshake_timeout_s
+        self.wait("master", lambda s: s["result_ack"] == 0, hs, "result_ack=0 (previous result handshake closed)")
+        self.write_words("master", {"result_job_id": job_id, "result_success": int(bool(success)),
+                                    "result_code": int(code)})
+        self.write_words("master", {"result_trigger": 1})
+        self.wait("master", lambda s: s["result_ack"] == job_id, hs, f"result_ack={job_id}")
+        self.write_words("master", {"result_trigger": 0})
+        self._timed("result", t0)
+
+    def close(self) -> None:
+        for p in self.peers.values():
+            p.close()

@@ -1,0 +1,291 @@
+"""The simulated cell's Modbus side: master PLC, slave PLC and the UR controller's
+general-purpose registers as pymodbus servers (bound to 127.0.0.1 unless told otherwise),
+each running a small PLC-style program, all on one asyncio loop in a background thread.
+
+A program is scanned when a client writes and when one of its timers is due, like a PLC
+scan cycle that only runs when something can have changed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from typing import Any
+
+from .params import SimBehaviour
+from .regmap import FaultCode, PeerStatus, RegisterMap, decode_poses, next_job_id
+
+FC_READ, FC_WRITE = 3, 16
+
+
+class SimPeer:
+    """One simulated device: a pymodbus server, its register image and its program."""
+
+    name = "peer"
+    peer_key = "master"
+
+    def __init__(self, cell: SimCell, host: str, port: int):
+        from pymodbus.server import ModbusTcpServer
+        from pymodbus.simulator import DataType, SimData, SimDevice
+
+        self.cell = cell
+        self.regmap = cell.regmap
+        self.b = cell.behaviour
+        self.words = self.regmap.peer_words_pdu(self.peer_key)
+        self.lo, self.n = self.regmap.server_range_pdu(self.peer_key)
+        device = SimDevice(cell.unit_id, simdata=[SimData(self.lo, count=self.n, values=0,
+                                                          datatype=DataType.REGISTERS)], action=self._on_access)
+        self.server = ModbusTcpServer(device, address=(host, port))
+        self.port = port
+        self._kick = asyncio.Event()
+        self._next_hb = 0.0
+        self._wake: float | None = None
+        self._prev: dict[str, int] = {}
+        self.image: dict[str, int] = {}
+        # fault injection (tests, benchmarks): read and written from any thread
+        self.freeze_heartbeat = False
+        self.exception_code: int | None = None
+        self.reply_delay_s = 0.0
+        self.requests = 0
+
+    async def _on_access(self, fc, start, address, count, registers, values):
+        self.requests += 1
+        if self.reply_delay_s:
+            await asyncio.sleep(self.reply_delay_s)
+        if self.exception_code is not None:
+            from pymodbus.constants import ExcCodes
+
+            return ExcCodes(self.exception_code)
+        if values is not None:
+            self._kick.set()
+        return None
+
+    async def start(self) -> None:
+        await self.server.serve_forever(background=True)
+        self.port = self.server.transport.sockets[0].getsockname()[1]
+        await self._set({"status": PeerStatus.READY})
+
+    async def stop(self) -> None:
+        await self.server.shutdown()
+
+    # ------------------------------------------------------------------ image access
+    async def get_all(self) -> dict[str, int]:
+        lo, n = self.regmap.block_pdu(self.peer_key)
+        regs = await self.server.async_getValues(self.cell.unit_id, FC_READ, lo, n)
+        return {k: regs[a - lo] for k, a in self.words.items()}
+
+    async def _set(self, values: dict[str, int]) -> None:
+        for k, v in values.items():
+            if self.image.get(k) != int(v):
+                await self.server.async_setValues(self.cell.unit_id, FC_WRITE, self.words[k], [int(v) & 0xFFFF])
+                self.image[k] = int(v)
+
+    async def read_block(self, address: int, count: int) -> list[int]:
+        return await self.server.async_getValues(self.cell.unit_id, FC_READ, address, count)
+
+    def rising(self, img: dict[str, int], key: str) -> bool:
+        return img[key] == 1 and self._prev.get(key, 0) != 1
+
+    # ------------------------------------------------------------------ program loop
+    async def run(self) -> None:
+        while True:
+            now = time.monotonic()
+            due = [t for t in (self._next_hb, self._wake) if t is not None]
+            timeout = max(0.0, min(due) - now) if due else None
+            try:
+                await asyncio.wait_for(self._kick.wait(), timeout=timeout)
+            except TimeoutError:
+                pass
+            self._kick.clear()
+            now = time.monotonic()
+            img = await self.get_all()
+            self.image = dict(img)
+            if now >= self._next_hb:
+                self._next_hb = now + self.b.heartbeat_period_s
+                if not self.freeze_heartbeat:
+                    await self._set({"heartbeat": (img["heartbeat"] + 1) & 0xFFFF})
+            await self.scan(img, now)
+            self._prev = img
+
+    async def scan(self, img: dict[str, int], now: float) -> None:
+        raise NotImplementedError
+
+
+class MasterPlc(SimPeer):
+    """Announces a brace with a new job id; takes the PC's result."""
+
+    name, peer_key = "master PLC", "master"
+
+    def __init__(self, cell, host, port):
+        super().__init__(cell, host, port)
+        self.job_id = 0
+        self.phase = "wait"  # wait -> announced -> taken -> wait
+        self._wake = time.monotonic() + self.b.brace_delay_s
+        self.results: list[dict[str, Any]] = []
+
+    async def scan(self, img, now):
+        if self.phase == "wait" and self._wake is not None and now >= self._wake:
+            self.job_id = next_job_id(self.job_id)
+            await self._set({"brace_job_id": self.job_id})
+            await self._set({"brace_ready": 1})
+            self.phase, self._wake = "announced", None
+        elif self.phase == "announced" and img["brace_ack"] == self.job_id:
+            await self._set({"brace_ready": 0})
+            self.phase = "taken"
+        if self.rising(img, "result_trigger"):
+            job = img["result_job_id"]
+            self.results.append({"job_id": job, "success": bool(img["result_success"]), "code": img["result_code"]})
+            await self._set({"result_ack": job})
+            if self.phase == "taken" and job == self.job_id:
+                self.phase, self._wake = "wait", now + self.b.brace_interval_s
+        elif img["result_trigger"] == 0 and img["result_ack"] != 0:
+            await self._set({"result_ack": 0})
+
+
+class SlavePlc(SimPeer):
+    """Drives the laser along the ball screw on a scan command; busy, then done."""
+
+    name, peer_key = "slave PLC", "slave"
+
+    def __init__(self, cell, host, port):
+        super().__init__(cell, host, port)
+        self._t0 = 0.0
+        self._job = 0
+        self.passes = 0
+
+    async def scan(self, img, now):
+        b = self.b
+        if self.rising(img, "scan_cmd") and not img["scan_busy"]:
+            job = img["scan_job_id"]
+            if job == 0:
+                await self._set({"fault_code": FaultCode.BAD_JOB_ID, "status": PeerStatus.FAULT})
+                return
+            self._job, self._t0 = job, now
+            await self._set({"scan_ack": job, "scan_busy": 1, "status": PeerStatus.BUSY, "axis_position": 0})
+            img = {**img, "scan_busy": 1}
+        if img["scan_busy"]:
+            frac = 1.0 if b.scan_travel_s == 0 else min(1.0, (now - self._t0) / b.scan_travel_s)
+            await self._set({"axis_position": round(frac * b.scan_length_mm * 100)})
+            if frac >= 1.0:
+                self.passes += 1
+                self._wake = None
+                if b.slave_fault_code:
+                    await self._set({"scan_busy": 0, "fault_code": b.slave_fault_code, "status": PeerStatus.FAULT})
+                else:
+                    await self._set({"scan_busy": 0, "scan_done": self._job, "status": PeerStatus.READY})
+            else:
+                self._wake = min(self._t0 + b.scan_travel_s, now + 0.005)
+        elif img["scan_cmd"] == 0 and (img["scan_ack"] or img["scan_done"]):
+            await self._set({"scan_ack": 0, "scan_done": 0})
+
+
+class RobotRegisters(SimPeer):
+    """The UR controller's general-purpose registers with the robot program's pose handshake."""
+
+    name, peer_key = "robot Modbus server", "robot"
+
+    def __init__(self, cell, host, port):
+        super().__init__(cell, host, port)
+        self.received: dict[int, dict[str, list[float]]] = {}
+        self._pending: tuple[int, float] | None = None
+
+    async def scan(self, img, now):
+        if self.rising(img, "pose_trigger"):
+            job = img["pose_job_id"]
+            start = self.regmap.pdu(self.regmap.robot.poses_start)
+            regs = await self.read_block(start, self.regmap.pose_block_len)
+            self.received[job] = decode_poses(self.regmap, regs, img["pose_valid_mask"])
+            self._pending = (job, now + self.b.robot_ack_delay_s)
+        if self._pending is not None:
+            job, t_ack = self._pending
+            if now >= t_ack:
+                await self._set({"pose_ack": job})
+                self._pending, self._wake = None, None
+            else:
+                self._wake = t_ack
+        if img["pose_trigger"] == 0 and img["pose_ack"] != 0 and self._pending is None:
+            await self._set({"pose_ack": 0})
+
+
+class SimCell:
+    """Starts the three simulated peers on one background asyncio loop; ``close()`` stops all."""
+
+    def __init__(self, regmap: RegisterMap, behaviour: SimBehaviour, host: str = "127.0.0.1",
+                 ports: dict[str, int] | None = None, unit_id: int = 1):
+        self.regmap = regmap
+        self.behaviour = behaviour
+        self.host = host
+        self.unit_id = unit_id
+        self._ports = {"master": 0, "slave": 0, "robot": 0, **(ports or {})}
+        self.peers: dict[str, SimPeer] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._tasks: list[asyncio.Task] = []
+
+    @property
+    def ports(self) -> dict[str, int]:
+        return {k: p.port for k, p in self.peers.items()}
+
+    def start(self) -> SimCell:
+        ready = threading.Event()
+        failure: list[BaseException] = []
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+
+        async def boot():
+            for key, cls in (("master", MasterPlc), ("slave", SlavePlc), ("robot", RobotRegisters)):
+                peer = cls(self, self.host, self._ports[key])
+                await peer.start()
+                self.peers[key] = peer
+            self._tasks = [loop.create_task(p.run()) for p in self.peers.values()]
+
+        def main():
+            asyncio.set_event_loop(loop)
+            try:
+                loop.run_until_complete(boot())
+            except BaseException as exc:  # reported to the starting thread
+                failure.append(exc)
+                ready.set()
+                loop.run_until_complete(self._shutdown())
+                loop.close()
+                return
+            ready.set()
+            loop.run_forever()
+            loop.run_until_complete(self._shutdown())
+            loop.close()
+
+        self._thread = threading.Thread(target=main, name="cellio-sim-cell", daemon=True)
+        self._thread.start()
+        ready.wait(10.0)
+        if failure:
+            self._thread.join(5.0)
+            exc = failure[0]
+            if isinstance(exc, (OSError, RuntimeError)):
+                raise OSError(f"simulated cell could not listen on {self.host} ports {self._ports}: {exc}") from exc
+            raise exc
+        return self
+
+    async def _shutdown(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):
+                pass
+        for p in self.peers.values():
+            try:
+                await p.stop()
+            except Exception:
+                pass
+
+    def call(self, coro_fn, *args, timeout: float = 5.0):
+        """Run ``coro_fn(*args)`` on the cell's loop from another thread (tests, serve)."""
+        return asyncio.run_coroutine_threadsafe(coro_fn(*args), self._loop).result(timeout)
+
+    def close(self) -> None:
+        if self._loop is not None and self._thread is not None and self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(5.0)
+        self._loop = None
