@@ -1,0 +1,91 @@
+"""Sweep executors: how batches of trials are spread over processes or a cluster."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline_core.errors import InfrastructureError
+
+
+class LocalParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    jobs: int = Field(0, ge=0, description="worker processes (0: one per core)")
+
+
+class LocalExecutor:
+    """A process pool (spawned workers, so no simulator state is inherited by fork)."""
+
+    def __init__(self, params: LocalParams):
+        self.jobs = params.jobs or os.cpu_count() or 1
+
+    @property
+    def workers(self) -> int:
+        return self.jobs
+
+    def map_batches(self, fn: Callable[[Any], Any], batches: Iterable[Any]) -> Iterator[Any]:
+        batches = list(batches)
+        if self.jobs == 1:
+            for b in batches:
+                yield fn(b)
+            return
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx) as pool:
+            pending = {pool.submit(fn, b) for b in batches}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield f.result()
+
+
+class RayParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    address: str | None = Field(None, description="Ray cluster address (None: start a local instance)")
+    workers: int = Field(0, ge=0, description="actors (0: the cluster's CPUs)")
+
+
+class RayExecutor:
+    """Ray actors that live for the whole sweep, so plugins and compiled models stay loaded."""
+
+    def __init__(self, params: RayParams):
+        try:
+            import ray
+        except ImportError:
+            raise InfrastructureError("the ray executor needs Ray: pip install 'earphone-cell[ray]'") from None
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            try:
+                ray.init(address=params.address, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False, **({} if params.address else {"num_cpus": os.cpu_count()}))
+            except (ConnectionError, RuntimeError) as exc:
+                raise InfrastructureError(f"Ray cluster at {params.address or 'local'} unreachable: {exc}") from exc
+            self._started = True
+        self.n = params.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    @property
+    def workers(self) -> int:
+        return self.n
+
+    def map_batches(self, fn: Callable[[Any], Any], batches: Iterable[Any]) -> Iterator[Any]:
+        ray = self._ray
+        from ray.util import ActorPool
+
+        @ray.remote(num_cpus=1)
+        class Worker:
+            def run(self, f, batch):
+                return f(batch)
+
+        pool = ActorPool([Worker.remote() for _ in range(self.n)])
+        try:
+            yield from pool.map_unordered(lambda a, b: a.run.remote(fn, b), list(batches))
+        finally:
+            if self._started:
+                ray.shutdown()

@@ -1,0 +1,163 @@
+"""Trials: seeding, running one recipe per trial, and the incremental, resumable results file."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shlex
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline_core.errors import Issue, UserInputError
+
+from .distributions import Distribution
+
+FIXED_COLUMNS = ["trial", "seed", "success", "exit_code", "cycle_time_s", "theta_error_deg", "peak_force_n",
+                 "failure_phase", "failure_reason", "wall_s", "replay"]
+
+
+@dataclass(frozen=True)
+class Trial:
+    index: int
+    seed: int
+    params: dict[str, Any]
+
+
+def make_trials(sweep_seed: int, n: int, vary: dict[str, Distribution]) -> list[Trial]:
+    """Trial i draws its parameters and run seed from ``default_rng([sweep_seed, i])`` alone,
+    so any trial can be replayed without the others."""
+    out = []
+    for i in range(n):
+        rng = np.random.default_rng([sweep_seed, i])
+        params = {k: vary[k].sample(rng) for k in sorted(vary)}
+        out.append(Trial(i, int(rng.integers(0, 2**31 - 1)), params))
+    return out
+
+
+def _yaml_scalar(v: Any) -> str:
+    return json.dumps(v) if isinstance(v, str) else repr(v)
+
+
+def overrides_of(trial: Trial, base: list[str]) -> list[str]:
+    return [*base, *(f"{k}={_yaml_scalar(v)}" for k, v in trial.params.items())]
+
+
+def replay_command(recipe: str, trial: Trial, base: list[str]) -> str:
+    sets = " ".join(f"--set {shlex.quote(o)}" for o in overrides_of(trial, base))
+    return f"pipeline run {shlex.quote(recipe)} --seed {trial.seed} {sets}".strip()
+
+
+def _failure_phase(report: dict) -> str:
+    if report.get("safety_events"):
+        return str(report["safety_events"][0].get("phase") or "")
+    if report.get("extra", {}).get("failure_phase"):
+        return str(report["extra"]["failure_phase"])
+    failed = [s["name"] for s in report.get("stages", []) if s.get("error")]
+    return failed[0] if failed else ""
+
+
+def run_batch(job: tuple[str, list[str], list[Trial], bool]) -> list[dict[str, Any]]:
+    """Run a batch of trials in this process (plugins and any cached models stay loaded)."""
+    from pipeline_core.engine import Engine
+    from pipeline_core.errors import EXIT_INVALID
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    recipe, base, trials, keep = job
+    plugins = get_plugins()
+    rows = []
+    for t in trials:
+        loaded = load_recipe(recipe, plugins.registry, overrides_of(t, base))
+        out = Path(tempfile.mkdtemp(prefix=f"sweep-trial{t.index}-"))
+        t0 = time.perf_counter()
+        try:
+            code, report = Engine(loaded, plugins, out, t.seed).run()
+        except UserInputError as exc:  # e.g. a varied data file that does not exist: a failed trial
+            code, report = EXIT_INVALID, {"success": False, "failure": f"invalid input: {exc}"}
+        finally:
+            if not keep:
+                shutil.rmtree(out, ignore_errors=True)
+        extra = report.get("extra", {})
+        w = report.get("max_abs_wrench") or [None] * 6
+        rows.append({
+            "trial": t.index, "seed": t.seed, **t.params,
+            "success": bool(report.get("success")), "exit_code": code,
+            "cycle_time_s": report.get("cycle_time_s"),
+            "theta_error_deg": extra.get("theta_error_deg"),
+            "peak_force_n": extra.get("peak_force_n", max(w[:3]) if w[0] is not None else None),
+            "failure_phase": "" if report.get("success") else _failure_phase(report),
+            "failure_reason": "" if report.get("success") else (report.get("failure") or "")[:300],
+            "wall_s": round(time.perf_counter() - t0, 4),
+            "replay": replay_command(recipe, t, base),
+        })
+    return rows
+
+
+class Results:
+    """``trials.csv`` written a batch at a time (flushed and fsynced), so a killed sweep loses no
+    finished trial; ``resume`` drops a torn last line and skips the trials already there."""
+
+    def __init__(self, out_dir: Path, param_keys: list[str], meta: dict, resume: bool):
+        self.dir = Path(out_dir)
+        self.path = self.dir / "trials.csv"
+        self.meta_path = self.dir / "sweep.json"
+        self.columns = FIXED_COLUMNS[:2] + param_keys + FIXED_COLUMNS[2:]
+        self.done: set[int] = set()
+        self.dir.mkdir(parents=True, exist_ok=True)
+        if self.path.exists() and not resume:
+            raise UserInputError([Issue(str(self.path), None, None, "--out",
+                                        "results already exist here; pass --resume to continue or choose another --out")])
+        if resume and self.path.exists():
+            old = json.loads(self.meta_path.read_text()) if self.meta_path.exists() else {}
+            for k in ("recipe", "vary", "seed", "overrides"):
+                if old.get(k) != meta.get(k):
+                    raise UserInputError([Issue(str(self.meta_path), None, None, k,
+                                                f"--resume with a different {k}: was {old.get(k)!r}, now {meta.get(k)!r}")])
+            self._recover()
+        else:
+            from pipeline_core.engine import write_atomic
+
+            write_atomic(self.meta_path, json.dumps(meta, indent=2) + "\n")
+            write_atomic(self.path, ",".join(self.columns) + "\n")
+
+    def _recover(self) -> None:
+        text = self.path.read_text()
+        lines = text.splitlines(keepends=True)
+        if not lines or lines[0].strip().split(",") != self.columns:
+            raise UserInputError([Issue(str(self.path), 1, 1, "header", "columns differ from this sweep's")])
+        good = [lines[0]]
+        for line in lines[1:]:
+            if not line.endswith("\n"):
+                break  # torn by a kill mid-write
+            row = next(csv.reader([line]))
+            if len(row) != len(self.columns):
+                break
+            good.append(line)
+            self.done.add(int(row[0]))
+        if len(good) != len(lines):
+            from pipeline_core.engine import write_atomic
+
+            write_atomic(self.path, "".join(good))
+
+    def append(self, rows: list[dict]) -> None:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.columns, extrasaction="ignore", lineterminator="\n")
+        for r in rows:
+            w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+        with self.path.open("a") as fh:
+            fh.write(buf.getvalue())
+            fh.flush()
+            os.fsync(fh.fileno())
+        self.done.update(r["trial"] for r in rows)
+
+    def rows(self) -> list[dict[str, str]]:
+        with self.path.open(newline="") as fh:
+            return sorted(csv.DictReader(fh), key=lambda r: int(r["trial"]))

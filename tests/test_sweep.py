@@ -1,0 +1,115 @@
+"""Sweeps: seeded trials, local and Ray give identical rows, resume after a kill, summary page."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from earphone_plugins.sweep.distributions import parse_distribution
+from earphone_plugins.sweep.runner import make_trials
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = "examples/earphone-cell-knn/recipes/knn_only.yaml"
+VARY = ["--vary", "stages.regressor.params.k=randint(1,6)", "--vary", "variant.horn.mass_g=uniform(2,4)"]
+
+
+def sweep(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "pipeline_core.cli", "sweep", RECIPE, *args],
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+
+
+def rows(out: Path, drop=("wall_s",)) -> list[dict]:
+    with (out / "trials.csv").open() as fh:
+        return sorted(({k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(fh)),
+                      key=lambda r: int(r["trial"]))
+
+
+def test_distributions_parse_sample_and_reject():
+    rng = np.random.default_rng(0)
+    assert 1 <= parse_distribution("randint(1, 3)").sample(rng) <= 3
+    assert parse_distribution("choice(a, 2, 3.5)").args == ("a", 2, 3.5)
+    assert -1 <= parse_distribution("uniform(-1, 1)").sample(rng) <= 1
+    for bad, msg in [("uniform(1)", "takes 2 numbers"), ("normal(0, -1)", "sigma > 0"), ("gauss(0,1)", "unknown"),
+                     ("uniform(2, 1)", "lo <= hi"), ("choice()", "at least one"), ("7", "expected")]:
+        with pytest.raises(ValueError, match=msg):
+            parse_distribution(bad)
+
+
+def test_trials_are_seeded_by_index_alone():
+    d = {"a": parse_distribution("uniform(0, 1)"), "b": parse_distribution("choice(x, y, z)")}
+    full = make_trials(7, 20, d)
+    assert make_trials(7, 20, d) == full
+    # trial 13 does not depend on how many trials come before or after it
+    assert make_trials(7, 14, d)[13] == full[13]
+    assert make_trials(8, 20, d) != full
+
+
+def test_bad_vary_and_bad_key_exit_2(tmp_path):
+    r = sweep("--trials", "2", "--vary", "k=gauss(0,1)", "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and "--vary: k: unknown distribution 'gauss'" in r.stderr
+    r = sweep("--trials", "2", "--vary", "stages.regressor.params.kk=randint(1,3)", "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "unknown key 'kk'; did you mean 'k'?" in r.stderr
+    assert not (tmp_path / "b" / "trials.csv").exists()
+    r = sweep("--trials", "2", "--vary", "seed=randint(1,3)", "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and "is a result column" in r.stderr
+
+
+def test_local_and_ray_give_identical_rows(tmp_path):
+    pytest.importorskip("ray")
+    a = sweep("--trials", "16", *VARY, "--jobs", "2", "--out", str(tmp_path / "local"))
+    assert a.returncode == 0, a.stderr
+    b = sweep("--trials", "16", *VARY, "--executor", "ray", "--jobs", "2", "--out", str(tmp_path / "ray"),
+              timeout=600)
+    assert b.returncode == 0, b.stderr
+    ra, rb = rows(tmp_path / "local"), rows(tmp_path / "ray")
+    assert len(ra) == 16 and ra == rb
+    assert len({r["stages.regressor.params.k"] for r in ra}) > 1
+    assert ra[3]["replay"].startswith(f"pipeline run {RECIPE} --seed {ra[3]['seed']} --set ")
+
+
+def test_resume_after_kill_loses_none_and_repeats_none(tmp_path):
+    out = tmp_path / "s"
+    args = ["--trials", "400", *VARY, "--jobs", "1", "--batch", "4", "--out", str(out)]
+    p = subprocess.Popen([sys.executable, "-m", "pipeline_core.cli", "sweep", RECIPE, *args], cwd=ROOT,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if (out / "trials.csv").exists() and len((out / "trials.csv").read_text().splitlines()) > 40:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    before = rows(out)
+    assert 0 < len(before) < 400, "the sweep should have been killed mid-way"
+    # a write torn by the kill is dropped, not taken as a finished trial
+    with (out / "trials.csv").open("a") as fh:
+        fh.write("9999,123,partial")
+    r = sweep(*args, "--resume")
+    assert r.returncode == 0, r.stderr
+    after = rows(out)
+    assert [int(x["trial"]) for x in after] == list(range(400))  # none lost, none repeated
+    assert after[: len(before)] == before  # finished trials kept as they were
+    again = sweep(*args)  # without --resume an existing result set is refused
+    assert again.returncode == 2 and "pass --resume" in again.stderr
+
+
+def test_summary_page_has_plots_and_failures(tmp_path):
+    out = tmp_path / "f"
+    r = sweep("--trials", "12", "--vary", "stages.regressor.params.data=choice(taught.csv, missing.csv)",
+              "--jobs", "1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    got = rows(out)
+    failed = [x for x in got if x["success"] == "False"]
+    assert failed and all("missing.csv" in x["stages.regressor.params.data"] for x in failed)
+    assert all("dataset file not found" in x["failure_reason"] for x in failed)
+    page = (out / "summary.html").read_text()
+    assert page.count("data:image/png;base64") >= 3 and "failure breakdown" in page and "replay" in page
+    assert "success rate" in r.stdout
