@@ -1,0 +1,232 @@
+"""UR robot through ur_rtde: RTDEControlInterface, RTDEReceiveInterface, RTDEIOInterface.
+
+* Every call that reports failure (False, an exception, a lost connection, a protective or
+  emergency stop seen afterwards) ends in ``triggerProtectiveStop`` and an
+  InfrastructureError naming the robot and the call.
+* The controller watchdog (``setWatchdog``) is armed at connect and kicked in every
+  ``waitPeriod`` and while a move is followed, so a dead PC stops the arm.
+* Moves are sent asynchronously and followed here (target reached within tolerance,
+  protective stop, timeout from distance / speed), so the watchdog keeps being kicked.
+* Contact phases map to the controller's own primitives: :meth:`moveUntilContact`, and
+  :meth:`forceMode` with damping and gain scaling set *before* entering it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from pipeline_core.errors import InfrastructureError
+from pipeline_core.interfaces import RobotBackend
+
+from .params import UrRtdeParams
+
+
+def _real_classes():
+    try:
+        import rtde_control
+        import rtde_io
+        import rtde_receive
+    except ImportError as exc:
+        raise InfrastructureError(f"ur_rtde is not installed ({exc}); pip install 'earphone-cell[hardware]'") from None
+    return rtde_control.RTDEControlInterface, rtde_receive.RTDEReceiveInterface, rtde_io.RTDEIOInterface
+
+
+class UrRtdeRobot(RobotBackend):
+    """``RobotBackend`` on a real UR (or URSim). ``classes`` replaces the ur_rtde classes (tests)."""
+
+    def __init__(self, params: UrRtdeParams, classes: tuple | None = None):
+        self.p = params
+        self.label = f"UR robot at {params.host}"
+        control_cls, receive_cls, io_cls = classes or _real_classes()
+        self.rtde_c = self.rtde_r = self.rtde_io = None
+        try:
+            self.rtde_r = receive_cls(params.host, params.frequency_hz)
+            self.rtde_c = control_cls(params.host, params.frequency_hz)
+            self.rtde_io = io_cls(params.host)
+        except RuntimeError as exc:
+            self.close()
+            raise InfrastructureError(
+                f"{self.label}: cannot connect via RTDE ({exc}); is the robot on, in Remote Control "
+                f"(PolyScope >= 5.6) and reachable?") from None
+        self.control_period_s = 0.008 if params.frequency_hz == 125 else 0.002
+        self._t0 = time.monotonic()
+        if params.watchdog_min_hz > 0:
+            self._ok("setWatchdog", self.rtde_c.setWatchdog, params.watchdog_min_hz)
+        if params.payload_kg is not None:
+            self._ok("setPayload", self.rtde_c.setPayload, params.payload_kg, list(params.payload_cog_m))
+
+    # ------------------------------------------------------------------ fault handling
+    def protective_stop(self) -> None:
+        """Best effort: a protective stop through RTDE, else stop the control script."""
+        if self.rtde_c is None:
+            return
+        try:
+            if not self.rtde_c.triggerProtectiveStop():
+                self.rtde_c.stopScript()
+        except RuntimeError:
+            pass
+
+    def _fault(self, call: str, detail: str) -> InfrastructureError:
+        self.protective_stop()
+        state = ""
+        try:
+            state = f" (robot mode {self.rtde_r.getRobotMode()}, safety mode {self.rtde_r.getSafetyMode()})"
+        except (RuntimeError, AttributeError):
+            pass
+        return InfrastructureError(f"{self.label}: {call} {detail}{state}; protective stop triggered")
+
+    def _do(self, call: str, fn, *args):
+        try:
+            return fn(*args)
+        except RuntimeError as exc:
+            raise self._fault(call, f"raised {exc}") from None
+
+    def _ok(self, call: str, fn, *args) -> bool:
+        if not self._do(call, fn, *args):
+            raise self._fault(call, "returned False")
+        return True
+
+    def _check_state(self, call: str) -> None:
+        if not self.rtde_c.isConnected() or not self.rtde_r.isConnected():
+            raise self._fault(call, "lost the RTDE connection")
+        if self.rtde_r.isEmergencyStopped():
+            raise self._fault(call, "sees an emergency stop")
+        if self.rtde_r.isProtectiveStopped():
+            raise self._fault(call, "sees a protective stop")
+
+    def _follow(self, call: str, done, nominal_s: float) -> bool:
+        deadline = time.monotonic() + nominal_s + self.p.move_timeout_margin_s
+        while True:
+            t = self.rtde_c.initPeriod()
+            self._check_state(call)
+            if done():
+                return True
+            if time.monotonic() > deadline:
+                self._do("stopL", self.rtde_c.stopL, 10.0)
+                raise self._fault(call, f"did not reach its target within {nominal_s + self.p.move_timeout_margin_s:.1f} s")
+            self.rtde_c.kickWatchdog()
+            self.rtde_c.waitPeriod(t)
+
+    # ------------------------------------------------------------------ control
+    def moveL(self, pose, speed=0.25, acceleration=1.2):
+        pose = [float(v) for v in pose]
+        dist = float(np.linalg.norm(np.subtract(pose[:3], self.getActualTCPPose()[:3])))
+        self._ok("moveL", self.rtde_c.moveL, pose, speed, acceleration, True)
+
+        def there():
+            actual = self.rtde_r.getActualTCPPose()
+            return (np.linalg.norm(np.subtract(actual[:3], pose[:3])) < self.p.position_tolerance_m
+                    and self.rtde_c.isSteady())
+
+        return self._follow("moveL", there, dist / max(speed, 1e-6) + speed / max(acceleration, 1e-6))
+
+    def moveJ(self, q, speed=1.05, acceleration=1.4):
+        q = [float(v) for v in q]
+        dist = float(np.max(np.abs(np.subtract(q, self.getActualQ()))))
+        self._ok("moveJ", self.rtde_c.moveJ, q, speed, acceleration, True)
+
+        def there():
+            return (np.max(np.abs(np.subtract(self.rtde_r.getActualQ(), q))) < self.p.joint_tolerance_rad
+                    and self.rtde_c.isSteady())
+
+        return self._follow("moveJ", there, dist / max(speed, 1e-6) + speed / max(acceleration, 1e-6))
+
+    def speedL(self, xd, acceleration=0.25, time=0.0):
+        self._check_state("speedL")
+        return self._ok("speedL", self.rtde_c.speedL, [float(v) for v in xd], acceleration, time)
+
+    def servoL(self, pose, speed, acceleration, time, lookahead_time, gain):
+        self._check_state("servoL")
+        return self._ok("servoL", self.rtde_c.servoL, [float(v) for v in pose], speed, acceleration, time,
+                        lookahead_time, gain)
+
+    def stopL(self, a=10.0):
+        self._do("stopL", self.rtde_c.stopL, a)
+
+    def triggerProtectiveStop(self):
+        return bool(self._do("triggerProtectiveStop", self.rtde_c.triggerProtectiveStop))
+
+    def zeroFtSensor(self):
+        return self._ok("zeroFtSensor", self.rtde_c.zeroFtSensor)
+
+    def setStandardDigitalOut(self, output_id, signal_level):
+        return self._ok("setStandardDigitalOut", self.rtde_io.setStandardDigitalOut, int(output_id),
+                        bool(signal_level))
+
+    def initPeriod(self):
+        return self.rtde_c.initPeriod()
+
+    def waitPeriod(self, t_cycle_start):
+        self.rtde_c.kickWatchdog()
+        self.rtde_c.waitPeriod(t_cycle_start)
+
+    # ------------------------------------------------------------------ controller-side contact primitives
+    def moveUntilContact(self, xd, direction=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), acceleration=1.2):
+        """Controller-side guarded move; the robot retracts to the contact point. True on contact."""
+        self._check_state("moveUntilContact")
+        return self._ok("moveUntilContact", self.rtde_c.moveUntilContact, [float(v) for v in xd],
+                        [float(v) for v in direction], acceleration)
+
+    def forceMode(self, task_frame, selection_vector, wrench, type, limits):  # noqa: A002 - ur_rtde name
+        """Enter force mode; damping and gain scaling from the recipe are set first."""
+        self._check_state("forceMode")
+        self._ok("forceModeSetDamping", self.rtde_c.forceModeSetDamping, self.p.force_mode_damping)
+        self._ok("forceModeSetGainScaling", self.rtde_c.forceModeSetGainScaling, self.p.force_mode_gain_scaling)
+        return self._ok("forceMode", self.rtde_c.forceMode, [float(v) for v in task_frame],
+                        [int(v) for v in selection_vector], [float(v) for v in wrench], int(type),
+                        [float(v) for v in limits])
+
+    def forceModeStop(self):
+        return self._ok("forceModeStop", self.rtde_c.forceModeStop)
+
+    # ------------------------------------------------------------------ receive
+    def _recv(self, call: str, fn) -> list[float]:
+        if not self.rtde_r.isConnected():
+            raise self._fault(call, "lost the RTDE receive connection")
+        values = [float(v) for v in self._do(call, fn)]
+        if not all(math.isfinite(v) for v in values):
+            raise self._fault(call, f"returned non-finite values {values}")
+        return values
+
+    def getActualTCPPose(self):
+        return self._recv("getActualTCPPose", self.rtde_r.getActualTCPPose)
+
+    def getActualQ(self):
+        return self._recv("getActualQ", self.rtde_r.getActualQ)
+
+    def getActualTCPForce(self):
+        return self._recv("getActualTCPForce", self.rtde_r.getActualTCPForce)
+
+    def isProtectiveStopped(self):
+        return bool(self.rtde_r.isProtectiveStopped())
+
+    def getInverseKinematics(self, pose):
+        try:
+            q = self.rtde_c.getInverseKinematics([float(v) for v in pose])
+        except RuntimeError as exc:
+            raise ValueError(f"{self.label}: no inverse kinematics solution for {list(pose)} ({exc})") from None
+        if not q:
+            raise ValueError(f"{self.label}: no inverse kinematics solution for {list(pose)}")
+        return [float(v) for v in q]
+
+    def getForwardKinematics(self, q):
+        return [float(v) for v in self._do("getForwardKinematics", self.rtde_c.getForwardKinematics,
+                                            [float(v) for v in q])]
+
+    def robot_time_s(self):
+        try:
+            return float(self.rtde_r.getTimestamp())
+        except (RuntimeError, AttributeError):
+            return time.monotonic() - self._t0
+
+    def close(self):
+        for iface, stop in ((self.rtde_c, "stopScript"), (self.rtde_c, "disconnect"), (self.rtde_r, "disconnect"),
+                            (self.rtde_io, "disconnect")):
+            if iface is not None and hasattr(iface, stop):
+                try:
+                    getattr(iface, stop)()
+                except RuntimeError:
+                    pass
