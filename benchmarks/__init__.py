@@ -1,0 +1,1 @@
+"""Benchmarks: `python -m benchmarks [--quick] [--json OUT]` prints one table of every figure."""
