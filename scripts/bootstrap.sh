@@ -3,6 +3,7 @@
 # the example plugin), then run the main job (`run`, the default) or the test suite (`test`).
 #   bash scripts/bootstrap.sh run   [extra `pipeline run` options]
 #   bash scripts/bootstrap.sh test  [extra pytest options]
+#   bash scripts/bootstrap.sh setup (only set up)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mode="${1:-run}"
@@ -32,7 +33,8 @@ fi
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" -e examples/earphone-cell-knn
 
 case "$mode" in
+  setup) echo "set up: .venv/bin/pipeline is ready" ;;
   run)  exec .venv/bin/pipeline run recipes/left_housing.yaml "$@" ;;
   test) exec .venv/bin/python -m pytest tests -q "$@" ;;
-  *)    echo "usage: bash scripts/bootstrap.sh [run|test] [options]" >&2; exit 2 ;;
+  *)    echo "usage: bash scripts/bootstrap.sh [run|test|setup] [options]" >&2; exit 2 ;;
 esac
