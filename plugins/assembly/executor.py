@@ -1,0 +1,175 @@
+"""``six_phase``: pick the horn per the side rule, insert it in phases I-VI, check and report."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline_core.artifacts import AssemblyResult, PartPoses
+from pipeline_core.engine import write_atomic
+from pipeline_core.errors import InfrastructureError, PipelineError, SafetyStop, StageFailed
+
+from .motion import ControlLoop, make_pose, pose_R, tool_down
+from .params import SixPhaseParams
+from .phases import EZ, PhaseError, Phases, pose_above
+
+MM = 1e-3
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def side_rule_rotation_deg(poses: PartPoses, side: str, T_base_housing: np.ndarray, T_base_horn: np.ndarray,
+                           target_deg: float | None) -> float:
+    """Rotation about base z (deg) to apply between pick and place so the bead faces the side.
+
+    The matcher's ``gripper_rotation_deg`` wins; otherwise it is computed from the bead's angle in
+    the horn frame and the target direction in the housing frame (left: 180°, right: 0° by default).
+    """
+    if poses.gripper_rotation_deg is not None:
+        return float(poses.gripper_rotation_deg)
+    if poses.horn_dispensing_deg is None:
+        return 0.0
+    bead_base = np.rad2deg(_yaw_of(T_base_horn)) + poses.horn_dispensing_deg
+    tgt = target_deg if target_deg is not None else (180.0 if side == "left" else 0.0)
+    want = np.rad2deg(_yaw_of(T_base_housing)) + tgt
+    return float((want - bead_base + 180.0) % 360.0 - 180.0)
+
+
+class SixPhaseExecutor:
+    """The phase executor stage (kind phase_executor)."""
+
+    def __init__(self, params: SixPhaseParams, ctx):
+        self.p = params
+
+    # ------------------------------------------------------------------ stage entry
+    def run(self, ctx) -> None:
+        if ctx.guard is None:
+            raise StageFailed("six_phase: no safety guard in ctx.guard; the recipe needs a `guard:` block")
+        poses: PartPoses = ctx.artifacts["poses"]
+        model = ctx.artifacts["theta_model"]
+        side = ctx.variant.side
+        key = f"{side}_housing"
+        if key not in poses.matches or "horn" not in poses.matches:
+            raise StageFailed(f"six_phase: the matcher found no {key!r} or no 'horn' (have: "
+                              f"{', '.join(sorted(poses.matches)) or 'none'})")
+        T_h = np.asarray(poses.matches[key].T_base_part, float)
+        T_n = np.asarray(poses.matches["horn"].T_base_part, float)
+        job = ctx.artifacts.get("job", 0)
+        if ctx.plc is not None:
+            payload = {k: [*(m.T_base_part[:3, 3]).tolist(), *Rotation.from_matrix(m.T_base_part[:3, :3]).as_rotvec()
+                           .tolist()] for k, m in poses.matches.items()}
+            ctx.plc.send_poses(int(job or 0), payload, self.p.plc_timeout_s)
+        loop = ControlLoop(ctx, ctx.guard, self.p)
+        phases = Phases(loop, self.p, ctx)
+        result = AssemblyResult(success=False)
+        ctx.state.extra["assembly"] = {}
+        try:
+            result = self._assemble(ctx, loop, phases, poses, T_h, T_n, side, model)
+        except PhaseError as exc:
+            result.reason = str(exc)
+            ctx.state.extra["assembly"]["failed_phase"] = exc.phase
+            ctx.guard.trip("phase_failed", str(exc), loop.last.w_base if loop.last else None)
+        except TimeoutError as exc:
+            result.reason = str(exc)
+            ctx.guard.trip("phase_failed", f"{loop.phase}: {exc}", loop.last.w_base if loop.last else None)
+        finally:
+            ctx.artifacts["assembly"] = result
+            ctx.state.extra["assembly"].update({
+                "success": result.success, "reason": result.reason, "theta_deg": result.theta_deg,
+                "seated_depth_mm": result.seated_depth_mm, "axis_error_deg": result.axis_error_deg,
+                "peak_force_n": result.peak_force_n, **result.meta})
+            self._write_trace(ctx, loop)
+            if ctx.plc is not None:
+                try:
+                    ctx.plc.report_result(int(job or 0), bool(result.success), 0 if result.success else 1)
+                except PipelineError:
+                    raise
+                except Exception as exc:  # noqa: BLE001
+                    raise InfrastructureError(f"PLC report_result failed: {exc}") from exc
+        if not result.success:
+            raise StageFailed(result.reason, phase="check")
+
+    # ------------------------------------------------------------------ the cycle
+    def _assemble(self, ctx, loop: ControlLoop, ph: Phases, poses: PartPoses, T_h, T_n, side, model):
+        p = self.p
+        robot = loop.robot
+        c = T_h[:3, 3] * MM  # hole opening centre, base (m)
+        horn = T_n[:3, 3] * MM  # horn bottom centre in the nest (m)
+        hole_depth = float(ctx.variant.housing.hole_depth_mm)
+        rot_deg = side_rule_rotation_deg(poses, side, T_h, T_n, p.dispensing_target_deg)
+        # pick: any gripper yaw works for a round horn; keep the tool's current yaw, turn by the rule after
+        yaw0 = _yaw_of(pose_R(robot.getActualTCPPose()).as_matrix() @ np.diag([1.0, -1.0, -1.0]))
+        R_pick = tool_down(yaw0)
+        R_place = tool_down(yaw0 + np.deg2rad(rot_deg))
+        t0 = robot.robot_time_s()
+        loop.set_phase("pick")
+        robot.setStandardDigitalOut(p.gripper_output, False)
+        loop.move_to(pose_above(horn, R_pick, p.approach_clearance_mm), p.free_speed_mm_s)
+        loop.move_to(make_pose(horn, R_pick), p.grasp_speed_mm_s, tol_mm=0.05)
+        robot.setStandardDigitalOut(p.gripper_output, True)
+        loop.hold(p.gripper_close_s)
+        loop.move_to(pose_above(horn, R_pick, p.approach_clearance_mm), p.grasp_speed_mm_s * 2, tol_mm=0.2)
+        ctx.record_phase("pick", t0, robot.robot_time_s(), gripper_rotation_deg=rot_deg)
+        t1 = robot.robot_time_s()
+        loop.set_phase("transfer")
+        loop.move_to(pose_above(c, R_place, p.approach_clearance_mm), p.free_speed_mm_s, tol_mm=0.1)
+        loop.move_to(pose_above(c, R_place, p.approach_height_mm), p.grasp_speed_mm_s, tol_mm=0.01, tol_deg=0.02)
+        loop.tare()  # sensor tared in free space, tool still, right before contact
+        ctx.record_phase("transfer", t1, robot.robot_time_s())
+
+        contact = ph.approach(c, hole_depth)
+        meta: dict = {"phase_I": {k: v for k, v in contact.items() if k != "wrench"}}
+        theta = None
+        if contact["position_error"]:
+            est = ph.estimate_theta(model, contact)
+            theta = est["theta_deg"]
+            ctx.state.theta_deg = theta
+            meta["phase_II"] = {k: v for k, v in est.items() if k != "attempts"}
+            meta["phase_II"]["attempts"] = len(est["attempts"])
+            u = ph.rotate_theta(theta)
+            ph.tilt(u)
+            meta["phase_IV"] = ph.slide(u)
+            meta["phase_V"] = ph.align(R_place)
+        seat = ph.insert(c, hole_depth)
+        ctx.state.cycle_end_s = seat["t_seated_s"]
+        # success check: depth, axes, peak force
+        top_z = c[2]
+        depth = float((top_z - seat["pose"][2]) / MM)
+        R_now = pose_R(seat["pose"])
+        axis_h = T_h[:3, :3] @ np.array([0, 0, -1.0])  # into the hole
+        axis_err = float(np.rad2deg(np.arccos(np.clip(R_now.apply([0, 0, 1.0]) @ axis_h, -1, 1))))
+        peak = float(np.max(np.linalg.norm(np.asarray(loop.trace.w_base)[:, :3], axis=1)))
+        ok_depth = abs(depth - hole_depth) <= p.seat_tol_mm
+        ok_axis = axis_err <= p.align_tol_deg + 1.0  # tool orientation vs matched housing axis (scanner error incl.)
+        ok_peak = peak <= p.peak_force_limit_n
+        reasons = []
+        if not ok_depth:
+            reasons.append(f"seated depth {depth:.3f} mm, expected {hole_depth} ± {p.seat_tol_mm} mm")
+        if not ok_axis:
+            reasons.append(f"axis error {axis_err:.2f}°")
+        if not ok_peak:
+            reasons.append(f"peak force {peak:.1f} N > {p.peak_force_limit_n} N")
+        if reasons:
+            # seated wrongly while pressing on the part: stop, do not retract blindly
+            loop.guard.trip("seat_check", "; ".join(reasons), loop.last.w_base if loop.last else None)
+        # release and retract
+        loop.set_phase("release")
+        t2 = robot.robot_time_s()
+        robot.setStandardDigitalOut(p.gripper_output, False)
+        loop.hold(p.gripper_close_s)
+        pose = robot.getActualTCPPose()
+        loop.move_to(make_pose(np.asarray(pose[:3]) + EZ * p.retract_mm * MM, pose_R(pose)),
+                     p.grasp_speed_mm_s * 2, tol_mm=0.3, tol_deg=0.5)
+        ctx.record_phase("release", t2, robot.robot_time_s())
+        return AssemblyResult(success=True, theta_deg=theta, seated_depth_mm=depth, axis_error_deg=axis_err,
+                              peak_force_n=peak, meta=meta)
+
+    # ------------------------------------------------------------------ outputs
+    def _write_trace(self, ctx, loop: ControlLoop) -> None:
+        write_atomic(ctx.out_dir / self.p.trace_file, loop.trace.csv())
+        ctx.state.extra.setdefault("assembly", {})["trace_file"] = self.p.trace_file
+
+
+__all__ = ["SafetyStop", "SixPhaseExecutor", "side_rule_rotation_deg"]

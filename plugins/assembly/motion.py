@@ -1,0 +1,219 @@
+"""The control loop under the guard, the admittance law, and guarded Cartesian moves.
+
+Every motion of the executor runs here, one robot control period per iteration:
+``initPeriod`` → guard reads and checks the sensor → compensate (tare, tool gravity, move to TCP,
+rotate to base) → controller → ``speedL`` → ``waitPeriod``. Devices are reached only through the
+backend interfaces (through the guard's robot view), so the same loop drives hardware.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .params import AdmittanceGains, SixPhaseParams
+
+G_M_S2 = 9.80665
+
+
+def pose_R(pose) -> Rotation:
+    return Rotation.from_rotvec(np.asarray(pose[3:6], float))
+
+
+def make_pose(p_m, R: Rotation) -> list[float]:
+    return [*np.asarray(p_m, float).tolist(), *R.as_rotvec().tolist()]
+
+
+def tool_down(yaw_rad: float) -> Rotation:
+    """Tool z pointing down (base -z), tool x at ``yaw_rad`` about base z."""
+    return Rotation.from_euler("z", yaw_rad) * Rotation.from_euler("x", np.pi)
+
+
+@dataclass
+class Sample:
+    """One cycle's view: robot time, TCP pose, contact wrench at the TCP in the base frame."""
+
+    t_s: float
+    pose: list[float]
+    w_base: np.ndarray  # [F (N), T about TCP (N·m)] in base axes, gravity-compensated, tared
+    w_sensor: np.ndarray  # tared sensor reading as it came (sensor frame)
+
+
+class Admittance:
+    """Diagonal M·ẍ + D·ẋ + K·x = W − W_d, integrated at the control period (semi-implicit Euler)."""
+
+    def __init__(self, gains: AdmittanceGains, dt_s: float):
+        self.M = np.asarray(gains.mass, float)
+        self.D = np.asarray(gains.damping, float)
+        self.K = np.asarray(gains.stiffness, float)
+        self.dt = float(dt_s)
+        self.vmax = np.array([gains.max_speed_mm_s / 1000.0] * 3 + [np.deg2rad(gains.max_rot_speed_deg_s)] * 3)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.zeros(6)
+        self.xd = np.zeros(6)
+
+    def step(self, w_err: np.ndarray, axes: np.ndarray) -> np.ndarray:
+        """Advance one period with the wrench error on the compliant ``axes`` (bool (6,)); returns ẋ."""
+        e = np.where(axes, np.asarray(w_err, float), 0.0)
+        # semi-implicit: the damping term at the new velocity keeps large D/M stable at any dt
+        self.xd = (self.M * self.xd + self.dt * (e - self.K * self.x)) / (self.M + self.dt * self.D)
+        self.xd = np.where(axes, np.clip(self.xd, -self.vmax, self.vmax), 0.0)
+        self.x = self.x + self.xd * self.dt
+        return self.xd.copy()
+
+
+@dataclass
+class Trace:
+    t_s: list[float] = field(default_factory=list)
+    phase: list[str] = field(default_factory=list)
+    w_base: list[np.ndarray] = field(default_factory=list)
+    pose: list[list[float]] = field(default_factory=list)
+
+    def add(self, phase: str, s: Sample) -> None:
+        self.t_s.append(s.t_s)
+        self.phase.append(phase)
+        self.w_base.append(s.w_base.copy())
+        self.pose.append(list(s.pose))
+
+    def csv(self) -> str:
+        head = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,x_m,y_m,z_m,rx_rad,ry_rad,rz_rad\n"
+        rows = [f"{t:.6f},{ph}," + ",".join(f"{v:.6g}" for v in (*w, *p))
+                for t, ph, w, p in zip(self.t_s, self.phase, self.w_base, self.pose)]
+        return head + "\n".join(rows) + ("\n" if rows else "")
+
+
+class ControlLoop:
+    """Fixed-rate loop through the guard; owns the tare and the gravity model."""
+
+    def __init__(self, ctx, guard, params: SixPhaseParams):
+        self.ctx = ctx
+        self.guard = guard
+        self.robot = guard.robot  # the guarded view: backend errors trip, nothing moves after a trip
+        self.sensor = ctx.ft_sensor
+        self.p = params
+        self.dt = float(getattr(ctx.robot, "control_period_s", 0.002))
+        self.phase = "setup"
+        self.trace = Trace()
+        self.tcp_in_s = np.asarray(params.tcp_in_sensor_mm, float) / 1000.0
+        self.com_in_s = np.asarray(params.tool_com_sensor_mm, float) / 1000.0
+        self.R_tare: Rotation | None = None
+        self.adm = Admittance(params.gains, self.dt)
+        self.last: Sample | None = None
+
+    # ---------------------------------------------------------------- sensing
+    def set_phase(self, name: str) -> None:
+        self.phase = name
+        self.guard.set_phase(name)
+
+    def _gravity_sensor(self, R_base_tool: Rotation) -> np.ndarray:
+        """Tool gravity wrench in the sensor frame (sensor axes = tool axes), torque about the sensor."""
+        g_s = R_base_tool.inv().apply([0.0, 0.0, -G_M_S2 * self.p.tool_mass_kg])
+        return np.concatenate([g_s, np.cross(self.com_in_s, g_s)])
+
+    def tare(self) -> None:
+        """Bias the sensor in free space with the tool still; remembers the orientation for gravity."""
+        for _ in range(max(1, int(round(self.p.tare_settle_s / self.dt)))):
+            self.cycle(lambda s: np.zeros(6))
+        self.sensor.bias()
+        self.robot.zeroFtSensor()
+        self.guard.reset_stream()
+        self.R_tare = pose_R(self.robot.getActualTCPPose())
+        self.cycle(lambda s: np.zeros(6))
+
+    def _sample(self) -> Sample:
+        raw = self.guard.read()
+        pose = self.robot.getActualTCPPose()
+        R = pose_R(pose)
+        w = self.p.sensor_wrench_sign * np.asarray(raw.wrench, float)
+        if self.R_tare is not None:  # the tare absorbed gravity at R_tare: correct for the change since
+            w = w - (self._gravity_sensor(R) - self._gravity_sensor(self.R_tare))
+        F, T = w[:3], w[3:] - np.cross(self.tcp_in_s, w[:3])  # torque about the TCP
+        wb = np.concatenate([R.apply(F), R.apply(T)])
+        return Sample(self.robot.robot_time_s(), pose, wb, np.asarray(raw.wrench, float))
+
+    # ---------------------------------------------------------------- the loop
+    def cycle(self, command: Callable[[Sample], np.ndarray]) -> Sample:
+        t0 = self.robot.initPeriod()
+        s = self._sample()
+        self.ctx.record_wrench(s.w_base)
+        self.trace.add(self.phase, s)
+        self.last = s
+        v = np.asarray(command(s), float)
+        self.robot.speedL(v.tolist(), 2.0 * max(self.p.free_accel_mm_s2 / 1000.0, 1.0), self.dt)
+        self.robot.waitPeriod(t0)
+        return s
+
+    def hold(self, duration_s: float) -> Sample:
+        s = None
+        for _ in range(max(1, int(round(duration_s / self.dt)))):
+            s = self.cycle(lambda s: np.zeros(6))
+        return s
+
+    def move_to(self, target_pose, speed_mm_s: float, accel_mm_s2: float | None = None,
+                tol_mm: float = 0.02, tol_deg: float = 0.05, timeout_s: float = 5.0,
+                stop_if: Callable[[Sample], bool] | None = None) -> Sample:
+        """Straight-line move (trapezoidal speed, rotation interpolated) with feedback on the error."""
+        accel = (accel_mm_s2 or self.p.free_accel_mm_s2) / 1000.0
+        vmax = speed_mm_s / 1000.0
+        start = self.robot.getActualTCPPose()
+        p0, p1 = np.asarray(start[:3]), np.asarray(target_pose[:3], float)
+        R0, R1 = pose_R(start), pose_R(target_pose)
+        dR = (R1 * R0.inv()).as_rotvec()
+        L = float(np.linalg.norm(p1 - p0))
+        ang = float(np.linalg.norm(dR))
+        # duration from the translation profile, or the rotation at 180 deg/s, whichever is longer
+        if L > 0:
+            t_acc = min(vmax / accel, np.sqrt(L / accel))
+            v_peak = accel * t_acc
+            T_lin = 2 * t_acc + max(0.0, (L - accel * t_acc**2) / max(v_peak, 1e-9))
+        else:
+            t_acc, v_peak, T_lin = 0.0, 0.0, 0.0
+        T = max(T_lin, ang / np.deg2rad(180.0), self.dt)
+        kp = 0.5 / self.dt * 0.2  # 50 /s at 500 Hz
+
+        def s_of(t):  # path fraction and its rate along the trapezoid (or linear in time for rotation only)
+            if L <= 0:
+                return min(t / T, 1.0), (1.0 / T if t < T else 0.0)
+            scale = T_lin / T
+            tt = t * scale
+            if tt < t_acc:
+                d, v = 0.5 * accel * tt**2, accel * tt
+            elif tt < T_lin - t_acc:
+                d, v = 0.5 * accel * t_acc**2 + v_peak * (tt - t_acc), v_peak
+            elif tt < T_lin:
+                r = T_lin - tt
+                d, v = L - 0.5 * accel * r**2, accel * r
+            else:
+                d, v = L, 0.0
+            return d / L, v / L * scale
+
+        t = 0.0
+        n_max = int(np.ceil((T + timeout_s) / self.dt))
+        for _ in range(n_max):
+            f, fd = s_of(t)
+            p_ref = p0 + f * (p1 - p0)
+            R_ref = Rotation.from_rotvec(f * dR) * R0
+
+            def cmd(s, p_ref=p_ref, R_ref=R_ref, fd=fd):
+                if stop_if is not None and stop_if(s):
+                    return np.zeros(6)
+                p = np.asarray(s.pose[:3])
+                e_rot = (R_ref * pose_R(s.pose).inv()).as_rotvec()
+                return np.concatenate([fd * (p1 - p0) + kp * (p_ref - p), fd * dR + kp * e_rot])
+
+            s = self.cycle(cmd)
+            if stop_if is not None and stop_if(s):
+                return s
+            t += self.dt
+            if t >= T:
+                err = np.linalg.norm(np.asarray(s.pose[:3]) - p1) * 1000
+                err_rot = np.rad2deg(np.linalg.norm((R1 * pose_R(s.pose).inv()).as_rotvec()))
+                if err <= tol_mm and err_rot <= tol_deg:
+                    return s
+        raise TimeoutError(f"move to {np.round(np.asarray(target_pose[:3]) * 1000, 3).tolist()} mm did not "
+                           f"converge within {timeout_s} s after its {T:.3f} s profile")

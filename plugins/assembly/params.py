@@ -1,0 +1,92 @@
+"""Parameters of the ``six_phase`` executor. Units in every name; see docs/assembly.md."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from pipeline_core.variant import StrictModel
+
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+class AdmittanceGains(StrictModel):
+    """Diagonal M·ẍ + D·ẋ + K·x = W − W_d per Cartesian axis (base frame at the TCP)."""
+
+    mass: Vec6 = Field((2.0, 2.0, 2.0, 0.02, 0.02, 0.02),
+                       description="virtual mass per axis (kg for x y z, kg·m² for rx ry rz)")
+    damping: Vec6 = Field((800.0, 800.0, 800.0, 4.0, 4.0, 4.0),
+                          description="virtual damping per axis (N·s/m, N·m·s/rad)")
+    stiffness: Vec6 = Field((0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                            description="virtual stiffness per axis (N/m, N·m/rad); 0 = pure force following")
+    max_speed_mm_s: float = Field(20.0, gt=0, description="cap on the admittance velocity (mm/s)")
+    max_rot_speed_deg_s: float = Field(30.0, gt=0, description="cap on the admittance angular velocity (deg/s)")
+
+
+class SixPhaseParams(StrictModel):
+    """The six-phase insertion (paper Sec. IV-A, Fig. 5)."""
+
+    # --- pick (side rule)
+    approach_clearance_mm: float = Field(15.0, gt=0, le=200, description="height above parts for free moves")
+    free_speed_mm_s: float = Field(400.0, gt=0, le=1000, description="TCP speed of free-space moves")
+    free_accel_mm_s2: float = Field(4000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
+    grasp_speed_mm_s: float = Field(100.0, gt=0, le=500, description="last approach to the grasp / the housing")
+    gripper_output: int = Field(0, ge=0, le=7, description="standard digital output wired to the gripper")
+    gripper_close_s: float = Field(0.05, ge=0, le=2, description="wait after closing/opening the gripper")
+    dispensing_target_deg: float | None = Field(
+        None, description="direction the glue bead must face, about the housing z from housing +x (deg); "
+        "default 180 for a left housing and 0 for a right one; used only when the matcher gives no "
+        "gripper_rotation_deg")
+    # --- tare, gravity
+    tool_mass_kg: float = Field(0.353, ge=0, le=5, description="mass below the sensor (gripper + horn)")
+    tool_com_sensor_mm: tuple[float, float, float] = Field(
+        (0.0, 0.0, 30.0), description="centre of mass of the tool in the sensor frame (mm)")
+    tcp_in_sensor_mm: tuple[float, float, float] = Field(
+        (0.0, 0.0, 60.0), description="TCP origin in the sensor frame (mm); torques are moved there")
+    sensor_wrench_sign: Literal[1, -1] = Field(
+        1, description="+1 if the sensor reports the wrench applied ON the tool, -1 if the one exerted BY it")
+    tare_settle_s: float = Field(0.02, ge=0, le=1, description="wait before taring in free space")
+    # --- phase I
+    approach_height_mm: float = Field(2.0, gt=0, le=50, description="start of the vertical approach above the top face")
+    approach_speed_mm_s: float = Field(20.0, gt=0, le=100, description="phase I descent speed")
+    contact_force_n: float = Field(3.0, gt=0, le=50, description="phase I contact threshold on the axial force")
+    seat_tol_mm: float = Field(0.3, gt=0, le=5, description="tolerance on the seated depth")
+    cop_tol_mm: float = Field(1.0, gt=0, le=10, description="centre-of-pressure offset above which the contact "
+                              "is not the one of a proper insertion (position error)")
+    phase_timeout_s: float = Field(0.8, gt=0, le=30, description="timeout of each contact phase")
+    # --- phase II
+    probe_tilt_deg: float = Field(3.0, gt=0, le=10, description="tilt of the probe (as taught, Fig. 6)")
+    probe_force_n: float = Field(5.0, gt=0, le=50, description="axial force held while probing (as taught)")
+    probe_torque_point_tcp_mm: tuple[float, float, float] | None = Field(
+        None, description="point (TCP frame, mm) about which the probe torque is given to the regressor; "
+        "default the sensor origin, as `pipeline teach` records it on the cell")
+    probe_settle_s: float = Field(0.03, ge=0, le=1, description="settle time at each probe before averaging")
+    probe_average_s: float = Field(0.01, ge=0.002, le=1, description="averaging window of each probe wrench")
+    theta_std_max_deg: float = Field(10.0, gt=0, le=180, description="max predictive std accepted for θ")
+    theta_spread_max_deg: float = Field(
+        25.0, gt=0, le=180, description="max disagreement of the predicted θ with the contact's centre of pressure")
+    max_reprobes: int = Field(1, ge=0, le=5, description="re-probes before an uncertain θ fails the phase")
+    theta_offset_deg: float = Field(0.0, description="added to the predicted θ (regressor convention)")
+    # --- phases III-V
+    hover_mm: float = Field(0.3, ge=0, le=5, description="lift above the contact before rotating and tilting")
+    rotate_horn_theta: bool = Field(
+        False, description="physically turn the horn by θ (mod 180°) about its axis in phase II and back in "
+        "phase V; off: phases III-IV act along the θ direction directly (same motion for a round horn, no wrist "
+        "time, dispensing kept)")
+    rotate_speed_deg_s: float = Field(180.0, gt=0, le=360, description="phase II rotation speed about z")
+    delta_deg: float = Field(6.0, gt=0, le=30, description="phase III tilt δ about the horn's y axis")
+    tilt_speed_deg_s: float = Field(120.0, gt=0, le=1000, description="tilt/untilt speed (phases III and V)")
+    press_force_n: float = Field(2.0, gt=0, le=50, description="axial force held while sliding (phase IV)")
+    slide_speed_mm_s: float = Field(10.0, gt=0, le=100, description="phase IV slide speed towards the hole axis")
+    wall_force_n: float = Field(2.0, gt=0, le=50, description="phase IV exit: force from the inside face")
+    max_slide_mm: float = Field(2.5, gt=0, le=20, description="phase IV travel limit")
+    align_tol_deg: float = Field(0.5, gt=0, le=10, description="phase V exit / success: horn to housing axis error")
+    # --- phase VI
+    insert_speed_mm_s: float = Field(15.0, gt=0, le=100, description="phase VI push speed along -z")
+    insert_force_n: float = Field(8.0, gt=0, le=100, description="phase VI exit: axial force at the seat")
+    peak_force_limit_n: float = Field(40.0, gt=0, le=400, description="success check: peak |F| of the cycle")
+    retract_mm: float = Field(10.0, ge=0, le=200, description="lift after releasing the horn")
+    gains: AdmittanceGains = Field(default_factory=AdmittanceGains)
+    plc_timeout_s: float = Field(1.0, gt=0, le=30, description="timeout of the PLC pose handshake")
+    trace_file: str = Field("wrench_trace.csv", description="wrench trace written into the run folder")

@@ -1,0 +1,288 @@
+"""Phases I-VI of the insertion (paper Sec. IV-A, Fig. 5), each with entry/exit conditions and a timeout.
+
+Geometry in the base frame (metres). ``c`` is the matched hole-opening centre, ``u`` the unit
+horizontal direction from the horn axis O to the hole axis O' (what θ encodes in the tool frame).
+Every failure after first contact ends in a protective stop through the guard (rule
+``phase_failed``), so a horn in contact is never left pushed against a part.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .motion import ControlLoop, Sample, make_pose, pose_R
+from .params import SixPhaseParams
+
+EZ = np.array([0.0, 0.0, 1.0])
+ALL = np.ones(6, bool)
+XYZ = np.array([1, 1, 1, 0, 0, 0], bool)
+Z_ONLY = np.array([0, 0, 1, 0, 0, 0], bool)
+XY = np.array([1, 1, 0, 0, 0, 0], bool)
+
+
+@dataclass
+class PhaseLog:
+    name: str
+    start_s: float
+    end_s: float = 0.0
+    info: dict = field(default_factory=dict)
+
+
+class PhaseError(RuntimeError):
+    """A phase could not reach its exit condition (the caller turns it into a protective stop)."""
+
+    def __init__(self, phase: str, reason: str):
+        super().__init__(f"phase {phase}: {reason}")
+        self.phase = phase
+        self.reason = reason
+
+
+def axial_force_n(s: Sample) -> float:
+    """Upward contact force on the horn (N): the housing pushing back along base +z."""
+    return float(s.w_base[2])
+
+
+def cop_offset_mm(s: Sample) -> np.ndarray:
+    """Centre of pressure of an axial contact in base xy relative to the TCP (mm)."""
+    F, T = s.w_base[:3], s.w_base[3:]
+    fz = F[2] if abs(F[2]) > 1e-6 else 1e-6
+    # T = r × F with F ≈ (0, 0, fz): T_x = r_y fz, T_y = -r_x fz
+    return np.array([-T[1] / fz, T[0] / fz]) * 1000.0
+
+
+class Phases:
+    """Runs the phases on a :class:`ControlLoop`; records each into ``ctx.record_phase``."""
+
+    def __init__(self, loop: ControlLoop, params: SixPhaseParams, ctx):
+        self.loop = loop
+        self.p = params
+        self.ctx = ctx
+        self.logs: list[PhaseLog] = []
+
+    # ---------------------------------------------------------------- helpers
+    def _begin(self, name: str) -> PhaseLog:
+        self.loop.set_phase(name)
+        self.loop.adm.reset()
+        log = PhaseLog(name, self.loop.robot.robot_time_s())
+        self.logs.append(log)
+        return log
+
+    def _end(self, log: PhaseLog, **info) -> None:
+        log.end_s = self.loop.robot.robot_time_s()
+        log.info.update(info)
+        self.ctx.record_phase(log.name, log.start_s, log.end_s, **log.info)
+
+    def _max_cycles(self, timeout_s: float | None = None) -> int:
+        return int(np.ceil((timeout_s or self.p.phase_timeout_s) / self.loop.dt))
+
+    def _force_mode(self, v_nominal: np.ndarray, w_desired: np.ndarray, axes: np.ndarray):
+        """A command: nominal velocity plus admittance on ``axes`` driven by W − W_d."""
+        adm = self.loop.adm
+
+        def cmd(s: Sample) -> np.ndarray:
+            return v_nominal + adm.step(s.w_base - w_desired, axes)
+
+        return cmd
+
+    # ---------------------------------------------------------------- phase I
+    def approach(self, c_m: np.ndarray, hole_depth_mm: float) -> dict:
+        """(I) Descend vertically until the axial contact force passes ``contact_force_n``.
+
+        Exit: contact. Decision: a proper insertion shows the horn at the hole's depth with a
+        centred pressure; anything else is a position error (phases II-V are needed).
+        Timeout / travel past the expected seat without contact: no part there (misplaced).
+        """
+        log = self._begin("I")
+        p = self.p
+        v = np.array([0, 0, -p.approach_speed_mm_s / 1000.0, 0, 0, 0])
+        # admittance on x, y only: the horn may slide sideways into a chamfer, never pushed blindly
+        cmd = self._force_mode(v, np.zeros(6), XY)
+        z_floor = c_m[2] - (hole_depth_mm + p.seat_tol_mm + 1.0) / 1000.0
+        s = None
+        for _ in range(self._max_cycles(p.phase_timeout_s + p.approach_height_mm / p.approach_speed_mm_s)):
+            s = self.loop.cycle(cmd)
+            if axial_force_n(s) >= p.contact_force_n:
+                break
+            if s.pose[2] < z_floor:
+                raise PhaseError("I", f"no contact down to {1000 * (c_m[2] - s.pose[2]):.2f} mm below the "
+                                 "matched top face: housing missing or misplaced")
+        else:
+            raise PhaseError("I", f"no contact within {p.phase_timeout_s} s")
+        s = self.loop.hold(0.004)
+        depth_mm = float((c_m[2] - s.pose[2]) * 1000.0)
+        cop = cop_offset_mm(s)
+        in_hole = depth_mm >= hole_depth_mm - p.seat_tol_mm and float(np.linalg.norm(cop)) <= p.cop_tol_mm
+        info = {"contact_depth_mm": depth_mm, "cop_offset_mm": cop.tolist(), "position_error": not in_hole,
+                "contact_force_n": axial_force_n(s)}
+        self._end(log, **info)
+        return {**info, "z_contact_m": float(s.pose[2]), "wrench": s.w_base.copy()}
+
+    # ---------------------------------------------------------------- phase II
+    def probe(self, phi_deg: float, tilt_deg: float) -> np.ndarray:
+        """One taught-style contact (Fig. 6): tilt the horn by ``tilt_deg`` about the tool axis
+        (−sin φ, cos φ, 0) so the rim on the φ side goes down onto the housing face, hold the axial
+        force at ``probe_force_n``, and average the wrench over ``probe_average_s``. Returns (6,) in
+        the sensor frame, torque about ``probe_torque_point_tcp_mm``. Ends flat again."""
+        p = self.p
+        loop = self.loop
+        R0 = pose_R(loop.robot.getActualTCPPose())
+        phi = np.deg2rad(phi_deg)
+        # in the tool frame (z down) a rotation about (−sin φ, cos φ, 0) raises the φ rim: use the opposite
+        axis_tool = np.array([np.sin(phi), -np.cos(phi), 0.0])
+        R = R0 * Rotation.from_rotvec(axis_tool * np.deg2rad(tilt_deg))
+        w_d = np.array([0, 0, p.probe_force_n, 0, 0, 0])
+        self.rotate_to(R, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY)
+        hold = self._force_mode(np.zeros(6), w_d, Z_ONLY)
+        for _ in range(max(1, int(round(p.probe_settle_s / loop.dt)))):
+            loop.cycle(hold)
+        acc = [self._to_sensor(loop.cycle(hold)) for _ in range(max(1, int(round(p.probe_average_s / loop.dt))))]
+        self.rotate_to(R0, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY)
+        return np.mean(acc, axis=0)
+
+    def _to_sensor(self, s: Sample) -> np.ndarray:
+        """Compensated contact wrench in the sensor (tool) axes, torque about the point the regressor
+        was taught with (``probe_torque_point_tcp_mm``; default the sensor origin)."""
+        R = pose_R(s.pose)
+        F = R.inv().apply(s.w_base[:3])
+        T_tcp = R.inv().apply(s.w_base[3:])
+        ref = (-self.loop.tcp_in_s if self.p.probe_torque_point_tcp_mm is None
+               else np.asarray(self.p.probe_torque_point_tcp_mm, float) / 1000.0)
+        return np.concatenate([F, T_tcp - np.cross(ref, F)])
+
+    def estimate_theta(self, model, contact: dict) -> dict:
+        """(II) θ from the regressor, with its uncertainty; re-probe when uncertain, fail if still so.
+
+        The flat contact's centre of pressure gives φ (the rim side resting on the face), which picks
+        the probe's tilt direction, and θ_cop = φ + 180° (pressure sits opposite the hole), a physical
+        cross-check: the prediction is accepted only if its std is under ``theta_std_max_deg`` and it
+        agrees with θ_cop within ``theta_spread_max_deg``.
+        """
+        p = self.p
+        log = self._begin("II")
+        R = pose_R(self.loop.robot.getActualTCPPose())
+        cop_tool = R.inv().apply([*np.asarray(contact["cop_offset_mm"], float), 0.0])
+        phi = float(np.rad2deg(np.arctan2(cop_tool[1], cop_tool[0])))
+        theta_cop = (phi + 180.0) % 360.0
+        tries = []
+        for attempt in range(p.max_reprobes + 1):
+            tilt = p.probe_tilt_deg * (1.0 + 0.5 * attempt)
+            W = self.probe(phi, tilt)[None, :]
+            theta, std = model.predict(W)
+            th = float((float(np.asarray(theta).ravel()[0]) + p.theta_offset_deg) % 360.0)
+            sd = float(np.asarray(std).ravel()[0])
+            disagree = float(abs((th - theta_cop + 180.0) % 360.0 - 180.0))
+            ok = disagree <= p.theta_spread_max_deg and (not np.isfinite(sd) or sd <= p.theta_std_max_deg)
+            tries.append({"theta_deg": th, "std_deg": sd, "theta_cop_deg": theta_cop, "disagree_deg": disagree,
+                          "tilt_deg": tilt, "wrench": W[0].round(4).tolist()})
+            if ok:
+                self._end(log, theta_deg=th, std_deg=sd, theta_cop_deg=theta_cop, reprobes=attempt)
+                return tries[-1] | {"attempts": tries}
+            if np.isfinite(sd) and sd <= p.theta_std_max_deg and attempt == p.max_reprobes:
+                break
+        self._end(log, uncertain=True, attempts=tries)
+        last = tries[-1]
+        raise PhaseError("II", f"θ uncertain after {len(tries)} probe(s): predicted {last['theta_deg']:.1f}° "
+                         f"± {last['std_deg']:.1f}° (max {p.theta_std_max_deg}°), contact says "
+                         f"{theta_cop:.1f}° (max disagreement {p.theta_spread_max_deg}°)")
+
+    def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0) -> None:
+        """Rotate about the TCP to ``R_target`` (optionally lifting), with admittance on ``axes``."""
+        loop = self.loop
+        pose = loop.robot.getActualTCPPose()
+        dR = (R_target * pose_R(pose).inv()).as_rotvec()
+        ang = float(np.linalg.norm(dR))
+        n = max(1, int(np.ceil(max(ang / np.deg2rad(speed_deg_s), lift_mm / 1000.0 / 0.02) / loop.dt)))
+        v = np.concatenate([[0, 0, lift_mm / 1000.0 / (n * loop.dt)], dR / (n * loop.dt)])
+        cmd = self._force_mode(v, np.zeros(6) if w_d is None else w_d, np.zeros(6, bool) if axes is None else axes)
+        for _ in range(n):
+            loop.cycle(cmd)
+        loop.hold(0.002)
+
+    def rotate_theta(self, theta_deg: float) -> np.ndarray:
+        """(II, motion) lift ``hover_mm`` and rotate θ about the horn axis so its x axis is parallel to OO'.
+        Returns u, the unit direction O→O' in the base frame."""
+        R = pose_R(self.loop.robot.getActualTCPPose())
+        u3 = R.apply([np.cos(np.deg2rad(theta_deg)), np.sin(np.deg2rad(theta_deg)), 0.0])
+        u = np.array([u3[0], u3[1], 0.0])
+        u /= max(np.linalg.norm(u), 1e-9)
+        log = self._begin("II-rotate")
+        # x parallel to OO' (either sense: the smaller turn); III-IV work along u either way
+        turn = (theta_deg + 90.0) % 180.0 - 90.0 if self.p.rotate_horn_theta else 0.0
+        R_target = R * Rotation.from_euler("z", np.deg2rad(turn))  # about the tool's own z
+        self.rotate_to(R_target, self.p.rotate_speed_deg_s, lift_mm=self.p.hover_mm)
+        self._end(log, turn_deg=turn)
+        return u
+
+    # ---------------------------------------------------------------- phase III
+    def tilt(self, u: np.ndarray) -> Rotation:
+        """(III) tilt δ about the horn's y axis so the rim on the O' side dips into the hole."""
+        log = self._begin("III")
+        R = pose_R(self.loop.robot.getActualTCPPose())
+        k = np.cross(EZ, u)  # a rotation about ez × u lowers the point at +u
+        R_t = Rotation.from_rotvec(k * np.deg2rad(self.p.delta_deg)) * R
+        self.rotate_to(R_t, self.p.tilt_speed_deg_s)
+        self._end(log, delta_deg=self.p.delta_deg)
+        return R
+
+    # ---------------------------------------------------------------- phase IV
+    def slide(self, u: np.ndarray) -> dict:
+        """(IV) move towards O' (the horn's -x in the paper's frame) pressing lightly down, until the
+        inside face of the hole pushes back with ``wall_force_n``."""
+        p = self.p
+        log = self._begin("IV")
+        loop = self.loop
+        v = np.concatenate([u * p.slide_speed_mm_s / 1000.0, np.zeros(3)])
+        cmd = self._force_mode(v, np.array([0, 0, p.press_force_n, 0, 0, 0]), Z_ONLY)
+        p0 = np.asarray(loop.robot.getActualTCPPose()[:3])
+        timeout = p.phase_timeout_s + p.max_slide_mm / p.slide_speed_mm_s
+        for _ in range(self._max_cycles(timeout)):
+            s = loop.cycle(cmd)
+            travel = float((np.asarray(s.pose[:3]) - p0) @ u * 1000.0)
+            if -float(s.w_base[:3] @ u) >= p.wall_force_n and travel > 0.05:
+                self._end(log, travel_mm=travel)
+                return {"travel_mm": travel}
+            if travel > p.max_slide_mm:
+                raise PhaseError("IV", f"no inside face within {p.max_slide_mm} mm of slide")
+        raise PhaseError("IV", f"no inside face within {timeout:.2f} s")
+
+    # ---------------------------------------------------------------- phase V
+    def align(self, R_axis: Rotation) -> dict:
+        """(V) make the horn axis parallel to the housing axis (untilt, undo θ), compliant in x, y, z."""
+        p = self.p
+        log = self._begin("V")
+        w_d = np.array([0, 0, p.press_force_n, 0, 0, 0])
+        self.rotate_to(R_axis, p.tilt_speed_deg_s, w_d=w_d, axes=XYZ)
+        R = pose_R(self.loop.robot.getActualTCPPose())
+        err = float(np.rad2deg(np.arccos(np.clip(R.apply([0, 0, 1.0]) @ R_axis.apply([0, 0, 1.0]), -1, 1))))
+        if err > p.align_tol_deg:
+            raise PhaseError("V", f"axis error {err:.2f}° after alignment (max {p.align_tol_deg}°)")
+        self._end(log, axis_error_deg=err)
+        return {"axis_error_deg": err}
+
+    # ---------------------------------------------------------------- phase VI
+    def insert(self, c_m: np.ndarray, hole_depth_mm: float) -> dict:
+        """(VI) push along -z, compliant in x, y, until the axial force passes ``insert_force_n``."""
+        p = self.p
+        log = self._begin("VI")
+        v = np.array([0, 0, -p.insert_speed_mm_s / 1000.0, 0, 0, 0])
+        cmd = self._force_mode(v, np.zeros(6), XY)
+        timeout = p.phase_timeout_s + (hole_depth_mm + p.seat_tol_mm) / p.insert_speed_mm_s
+        z_floor = c_m[2] - (hole_depth_mm + p.seat_tol_mm + 1.0) / 1000.0
+        for _ in range(self._max_cycles(timeout)):
+            s = self.loop.cycle(cmd)
+            if axial_force_n(s) >= p.insert_force_n:
+                break
+            if s.pose[2] < z_floor:
+                raise PhaseError("VI", "pushed past the hole's floor without a seat force")
+        else:
+            raise PhaseError("VI", f"no seat force within {timeout:.2f} s")
+        depth_mm = float((c_m[2] - s.pose[2]) * 1000.0)
+        self._end(log, depth_mm=depth_mm, seat_force_n=axial_force_n(s))
+        return {"depth_mm": depth_mm, "t_seated_s": s.t_s, "pose": list(s.pose)}
+
+
+def pose_above(c_m: np.ndarray, R: Rotation, height_mm: float) -> list[float]:
+    return make_pose(c_m + EZ * height_mm / 1000.0, R)
