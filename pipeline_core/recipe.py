@@ -195,10 +195,12 @@ def _merge(base: Any, child: Any, bpos: dict, cpos: dict, path: Path) -> tuple[A
 
 
 def _load_tree(path: FsPath, issues: list[Issue], chain: tuple[FsPath, ...] = ()) -> tuple[dict, dict] | None:
-    path = path.resolve() if path.exists() else path
-    if path in chain:
-        cycle = " -> ".join(str(p) for p in (*chain, path))
-        issues.append(Issue(str(chain[-1]), None, None, "extends", f"cycle in extends: {cycle}"))
+    """Load ``path`` and its ``extends`` chain. Messages name files as the user wrote them;
+    ``chain`` (resolved paths) detects cycles."""
+    real = path.resolve()
+    if real in chain:
+        cycle = " -> ".join(str(p) for p in (*chain, real))
+        issues.append(Issue(str(path), None, None, "extends", f"cycle in extends: {cycle}"))
         return None
     got = _read(path, issues)
     if got is None:
@@ -215,7 +217,7 @@ def _load_tree(path: FsPath, issues: list[Issue], chain: tuple[FsPath, ...] = ()
     if not base_path.exists():
         issues.append(Issue(str(path), m.line if m else None, m.col if m else None, "extends", f"base recipe {ext!r} not found (looked at {base_path})"))
         return None
-    base = _load_tree(base_path, issues, (*chain, path))
+    base = _load_tree(base_path, issues, (*chain, real))
     if base is None:
         return None
     bdata, bpos = base
