@@ -1,0 +1,22 @@
+"""The simulated cell on MuJoCo: robot ``sim_ur5``, F/T sensor ``sim_gamma``, line scanner
+``sim_laser``, the ``line_scan`` scanner stage and the ``pipeline scan`` command.
+
+Only hookimpls here; MuJoCo and Open3D are imported inside the implementation modules.
+"""
+
+from __future__ import annotations
+
+from pipeline_core import hookimpl
+
+
+@hookimpl
+def pipeline_register_backends(register):
+    from . import backends
+    from .params import SimGammaParams, SimLaserParams, SimUR5Params
+
+    register.backend("robot", "sim_ur5", factory=backends.make_robot, params=SimUR5Params,
+                     description="simulated UR5 (MuJoCo) and its world: brace, housings, horn nest, scanner mount")
+    register.backend("ft_sensor", "sim_gamma", factory=backends.make_ft_sensor, params=SimGammaParams,
+                     description="simulated ATI Gamma SI-130-10 at the flange (needs robot sim_ur5)")
+    register.backend("line_scanner", "sim_laser", factory=backends.make_line_scanner, params=SimLaserParams,
+                     description="simulated C5-2040CS23-100 laser line scanner on a ball-screw axis")

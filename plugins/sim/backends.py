@@ -1,0 +1,41 @@
+"""Factories of the sim backends: one shared world per run (``bctx.shared('sim.world', ...)``)."""
+
+from __future__ import annotations
+
+from pipeline_core.errors import UserInputError
+
+from .params import SimUR5Params
+from .world import SHARED_KEY, SimWorld
+
+
+def shared_world(bctx, who: str) -> SimWorld:
+    """The run's world, built from the cell's ``sim_ur5`` params by whichever backend comes first.
+
+    A scan-only cell (no robot configured) gets a world with default ``sim_ur5`` params.
+    """
+    rparams = bctx.backend_params.get("robot")
+    if rparams is None:
+        rparams = SimUR5Params()
+    elif not isinstance(rparams, SimUR5Params):
+        raise UserInputError(
+            f"cell.{who}: the simulated {who} needs the simulated robot: set cell.robot.plugin to 'sim_ur5' "
+            f"(got a robot with {type(rparams).__name__}), or use a hardware {who} backend")
+    return bctx.shared(SHARED_KEY, lambda: SimWorld(rparams, bctx.variant, bctx.seed, bctx.recipe_dir))
+
+
+def make_robot(params, bctx):
+    from .robot import SimUR5
+
+    return SimUR5(params, shared_world(bctx, "robot"))
+
+
+def make_ft_sensor(params, bctx):
+    from .ftsensor import SimGamma
+
+    return SimGamma(params, shared_world(bctx, "ft_sensor"))
+
+
+def make_line_scanner(params, bctx):
+    from .laser import SimLaser
+
+    return SimLaser(params, shared_world(bctx, "line_scanner"))

@@ -1,0 +1,139 @@
+"""Parameter models of the simulated cell (pydantic only: imports without MuJoCo/Open3D).
+
+Units are in the names: ``_mm``, ``_m``, ``_deg``, ``_rad``, ``_s``, ``_n``, ``_nm``, ``_kg``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from pipeline_core.variant import StrictModel
+
+TWO_PI = 2 * math.pi
+Vec3 = tuple[float, float, float]
+Pose6 = tuple[float, float, float, float, float, float]
+
+
+class HousingPoseOverride(StrictModel):
+    """An explicit housing pose in the brace frame {B} (replaces the preset for that side)."""
+
+    xyz_mm: Vec3 = Field(description="origin of the housing frame {H} in {B} (mm); z=height above the brace top")
+    rpy_deg: Vec3 = Field((0.0, 0.0, 0.0), description="roll, pitch, yaw of {H} in {B} (deg, extrinsic x-y-z)")
+
+
+class SimUR5Params(StrictModel):
+    """The simulated robot AND the simulated world it lives in (brace, housings, nest, scanner mount)."""
+
+    # --- world / physics
+    timestep_s: float = Field(0.001, gt=0, le=0.005, description="MuJoCo timestep")
+    control_period_s: float = Field(0.002, gt=0, le=0.02, description="robot control period (500 Hz e-Series)")
+    friction: Vec3 = Field((0.3, 0.005, 0.0001), description="sliding, torsional, rolling friction of the parts")
+    contact_solref: tuple[float, float] = Field(
+        (0.002, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
+    contact_solimp: tuple[float, float, float, float, float] = Field(
+        (0.95, 0.99, 0.0005, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
+    multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
+    hole_segments: int = Field(24, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
+    # --- brace, housings, horn nest
+    brace_origin_mm: Vec3 = Field((450.0, 0.0, 0.0), description="brace frame {B} origin (top face centre) in base (mm)")
+    brace_yaw_deg: float = Field(0.0, description="yaw of {B} about base z (deg)")
+    brace_size_mm: Vec3 = Field((110.0, 70.0, 10.0), description="brace plate size x, y, thickness (mm)")
+    housing_slots_mm: dict[Literal["left", "right"], tuple[float, float]] = Field(
+        default_factory=lambda: {"left": (-28.0, -12.0), "right": (28.0, -12.0)},
+        description="nominal x, y of each housing in {B} (mm)")
+    housing_pose: Literal["pose0", "pose1", "pose2"] = Field(
+        "pose0", description="preset after the paper's Pose 0/1/2 (see docs/simulation.md)")
+    perturb_xy_mm: float = Field(0.0, ge=0, le=10, description="seeded uniform +- perturbation of each housing x, y")
+    perturb_yaw_deg: float = Field(0.0, ge=0, le=180, description="seeded uniform +- perturbation of each housing yaw")
+    housings: dict[Literal["left", "right"], HousingPoseOverride] = Field(
+        default_factory=dict, description="explicit housing poses in {B}; override the preset per side")
+    nest_xy_mm: tuple[float, float] = Field((0.0, 18.0), description="horn nest centre in {B} (mm)")
+    horn_dispensing_deg: float | None = Field(
+        None, description="glue-bead angle of the horn in the nest about {B} z from {B} x (deg); None = seeded random")
+    # --- scanner mounting (the laser is on a ball-screw axis above the brace)
+    scanner_origin_mm: Vec3 = Field(
+        (450.0, 36.0, 106.0), description="scanner frame {C} origin at axis travel 0, in base (mm)")
+    scanner_rpy_deg: Vec3 = Field(
+        (180.0, 0.0, 0.0), description="orientation of {C} in base (deg): z looks down, y is the travel direction")
+    scanner_calibration_error: Pose6 = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        description="error of the believed T_base_scanner: dx, dy, dz (mm), rx, ry, rz (deg) in {C}")
+    # --- arm
+    q_home_rad: tuple[float, ...] = Field(
+        (2.8966, -1.5756, 2.0771, -2.0722, -1.5708, -1.8158),
+        description="initial joint positions (rad): tool down, TCP 150 mm above the brace")
+    joint_limits_rad: tuple[tuple[float, float], ...] = Field(
+        ((-TWO_PI, TWO_PI), (-TWO_PI, TWO_PI), (-math.pi, math.pi), (-TWO_PI, TWO_PI), (-TWO_PI, TWO_PI),
+         (-TWO_PI, TWO_PI)), description="lower/upper limit per joint (rad); the elbow is limited to +-pi")
+    joint_kp: tuple[float, ...] = Field((2e5, 2e5, 1e5, 2e4, 2e4, 2e4), description="servo stiffness (N·m/rad)")
+    joint_kv: tuple[float, ...] = Field((900, 900, 450, 90, 90, 90), description="servo damping (N·m·s/rad)")
+    joint_armature: tuple[float, ...] = Field((1.0, 1.0, 0.5, 0.1, 0.1, 0.1), description="reflected rotor inertia (kg·m²)")
+    joint_torque_limit_nm: tuple[float, ...] = Field((150, 150, 150, 28, 28, 28), description="joint torque limits (N·m)")
+    max_joint_speed_rad_s: float = Field(3.14, gt=0, description="joint speed limit for moves (rad/s)")
+    ft_sensor_height_mm: float = Field(33.3, gt=0, description="Gamma SI-130-10 thickness: flange to sensor tool face")
+    gripper_length_mm: float = Field(60.0, gt=0, description="sensor tool face to the TCP (the grasped horn's bottom)")
+    gripper_mass_kg: float = Field(0.35, gt=0, description="mass below the sensor's tool face (adapter + gripper)")
+    grasp_tolerance_mm: float = Field(1.5, gt=0, description="horn must be this close to the grasp pose to be gripped")
+    grasp_solimp: tuple[float, float, float, float, float] = Field(
+        (0.9999, 0.9999, 0.001, 0.5, 2.0), description="solimp of the gripper-horn weld (near 1: a firm grip)")
+    protective_stop_force_n: float = Field(150.0, gt=0, description="controller-side protective stop on |F| at the TCP")
+
+    @field_validator("q_home_rad", "joint_kp", "joint_kv", "joint_armature", "joint_torque_limit_nm")
+    @classmethod
+    def _six(cls, v):
+        if len(v) != 6:
+            raise ValueError(f"expected 6 values (one per joint), got {len(v)}")
+        return v
+
+    @field_validator("joint_limits_rad")
+    @classmethod
+    def _limits(cls, v):
+        if len(v) != 6 or any(lo >= hi for lo, hi in v):
+            raise ValueError("expected 6 [lower, upper] pairs with lower < upper (rad)")
+        return v
+
+    @model_validator(mode="after")
+    def _solref(self):
+        tc = self.contact_solref[0]
+        if tc > 0 and tc < 2 * self.timestep_s:
+            raise ValueError(f"contact_solref timeconst {tc} s must be >= 2 * timestep_s ({2 * self.timestep_s} s)")
+        ratio = self.control_period_s / self.timestep_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(f"control_period_s ({self.control_period_s}) must be a whole multiple of timestep_s")
+        return self
+
+
+class SimGammaParams(StrictModel):
+    """The simulated ATI Gamma SI-130-10 (Table II) at the flange."""
+
+    sample_rate_hz: float = Field(1000.0, gt=0, le=7000, description="RDT stream rate (samples/s)")
+    resolution: Pose6 = Field((1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800),
+                              description="quantisation per axis (N, N, N, N·m, N·m, N·m), Table II")
+    sensing_range: Pose6 = Field((130, 130, 400, 10, 10, 10), description="saturation per axis (N, N·m), Table II")
+    noise_std: Pose6 = Field((0.03, 0.03, 0.05, 0.001, 0.001, 0.001), description="white noise std per axis (N, N·m)")
+    bias_initial_max: Pose6 = Field((1.0, 1.0, 2.0, 0.05, 0.05, 0.05), description="seeded initial bias +- (N, N·m)")
+    bias_drift_per_sqrt_s: Pose6 = Field((0.005, 0.005, 0.01, 0.0002, 0.0002, 0.0002),
+                                         description="random-walk bias drift (N/sqrt(s), N·m/sqrt(s))")
+    packet_loss_prob: float = Field(0.0, ge=0, lt=1, description="probability a UDP sample is lost (seq gap)")
+
+
+class SimLaserParams(StrictModel):
+    """The simulated C5-2040CS23-100 laser triangulation scanner (Table I) on its ball-screw axis."""
+
+    n_px: int = Field(2048, ge=16, le=4096, description="pixels per profile")
+    resolution_x_mm: float = Field(0.049, gt=0, description="pixel pitch across the line at the working distance")
+    resolution_z_mm: float = Field(0.00189, gt=0, description="height quantisation")
+    working_distance_mm: float = Field(106.0, gt=0, description="range at the middle of the measuring range")
+    z_range_mm: float = Field(40.0, gt=0, description="measuring range (86-126 mm at the defaults)")
+    fan_apex_mm: float = Field(94.0, ge=0, description="laser fan apex behind {C} (gives the 90-110 mm FOV of Sec. II-A)")
+    triangulation_angle_deg: float = Field(30.0, gt=0, lt=80, description="camera axis to laser plane angle")
+    camera_side: Literal[1, -1] = Field(-1, description="camera offset along {C} +y (1) or -y (-1)")
+    scan_length_mm: float = Field(72.0, gt=0, le=1000, description="axis travel of one scan")
+    profile_pitch_mm: float = Field(0.1, gt=0, description="travel between profiles")
+    scan_speed_mm_s: float = Field(100.0, gt=0, description="axis speed (sets the scan's robot-time duration)")
+    noise_z_mm: float = Field(0.002, ge=0, description="white noise std of the measured range")
+    dropout_prob: float = Field(0.001, ge=0, lt=1, description="probability a valid pixel reads nothing")
+    occlusion: bool = Field(True, description="drop points the camera cannot see (triangulation shadow)")

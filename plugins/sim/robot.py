@@ -1,0 +1,303 @@
+"""``sim_ur5``: the simulated UR5 behind the RobotBackend interface (ur_rtde names, SI units).
+
+Joint servos (MuJoCo position + velocity actuators, gravity compensated) track targets from
+the analytic IK; moves block while simulated time advances; speedL/servoL targets are
+integrated by ``waitPeriod`` over one control period. A protective stop freezes the arm
+until the run ends.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline_core.interfaces import RobotBackend
+
+from . import kinematics as kin
+from .params import SimUR5Params
+from .scene import MM
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+class SimUR5(RobotBackend):
+    """A UR5 in the MuJoCo cell. ``world`` is the shared :class:`SimWorld`."""
+
+    def __init__(self, params: SimUR5Params, world):
+        self.p = params
+        self.world = world
+        self.control_period_s = params.control_period_s
+        self._limits = np.array(params.joint_limits_rad, float)
+        self._T_flange_tcp = np.eye(4)
+        self._T_flange_tcp[2, 3] = (params.ft_sensor_height_mm + params.gripper_length_mm) * MM
+        self._T_tcp_flange = np.linalg.inv(self._T_flange_tcp)
+        self._q_cmd = world.q()
+        self._mode = "idle"
+        self._xd_target = np.zeros(6)
+        self._xd = np.zeros(6)
+        self._speed_acc = 0.25
+        self._speed_until_s = math.inf
+        self._T_cmd = self._fk(self._q_cmd)
+        self._servo_q = self._q_cmd.copy()
+        self._stopped = False
+        self.protective_stop_reason: str | None = None
+        self._ft_zero = np.zeros(6)
+        self.digital_out: dict[int, bool] = {}
+        self.payload_kg = params.gripper_mass_kg
+        self.gripper_output = 0
+
+    # ------------------------------------------------------------------ kinematics
+    def _fk(self, q) -> np.ndarray:
+        return kin.fk_flange(q) @ self._T_flange_tcp
+
+    def _ik(self, T_base_tcp: np.ndarray, q_near) -> np.ndarray:
+        sols = kin.ik_flange_all(T_base_tcp @ self._T_tcp_flange)
+        if not sols:
+            raise ValueError(f"pose {kin.T_to_pose(T_base_tcp)} is out of the UR5's reach")
+        q = kin.nearest_solution(sols, q_near, self._limits)
+        if q is None:
+            raise ValueError(f"pose {kin.T_to_pose(T_base_tcp)} needs joints outside the joint limits")
+        return q
+
+    def getInverseKinematics(self, pose: list[float]) -> list[float]:
+        return self._ik(kin.pose_to_T(pose), self.world.q()).tolist()
+
+    def getForwardKinematics(self, q: list[float]) -> list[float]:
+        return kin.T_to_pose(self._fk(np.asarray(q, float)))
+
+    # ------------------------------------------------------------------ stepping
+    def _external_force_n(self) -> float:
+        """|F| at the tool minus the payload's weight (what the controller's stop watches)."""
+        w = self.world
+        F_base = w.T_base_ftsite()[:3, :3] @ w.wrench_sensor_frame()[:3]
+        mass = self.payload_kg + (self.world.variant.horn.mass_g * 1e-3 if w.grasped else 0.0)
+        return float(np.linalg.norm(F_base - mass * GRAVITY))
+
+    def _period(self, q_des, qd_des) -> bool:
+        """Servo to ``q_des`` for one period; False if a protective stop happened."""
+        w = self.world
+        if self._stopped:
+            w.step_period()
+            return False
+        w.set_servo(q_des, qd_des)
+        w.step_period()
+        self._q_cmd = np.asarray(q_des, float)
+        f = self._external_force_n()
+        if f > self.p.protective_stop_force_n:
+            self._protective_stop(f"external force {f:.1f} N > {self.p.protective_stop_force_n} N")
+            return False
+        return True
+
+    def _protective_stop(self, reason: str) -> None:
+        if self._stopped:
+            return
+        self._stopped = True
+        self.protective_stop_reason = reason
+        self._mode = "idle"
+        q = self.world.q()
+        self.world.set_servo(q, np.zeros(6))
+        self._q_cmd = q
+
+    @staticmethod
+    def _trapezoid(dist: float, vmax: float, amax: float):
+        """Duration and s(t) in [0, 1] for a rest-to-rest move of length ``dist``."""
+        if dist < 1e-12:
+            return 0.0, lambda t: 1.0
+        vmax, amax = max(vmax, 1e-9), max(amax, 1e-9)
+        ta = vmax / amax
+        if amax * ta * ta >= dist:  # triangle
+            ta = math.sqrt(dist / amax)
+            vmax = amax * ta
+        tc = (dist - amax * ta * ta) / vmax
+        T = 2 * ta + tc
+
+        def s(t: float) -> float:
+            if t <= 0:
+                return 0.0
+            if t < ta:
+                x = 0.5 * amax * t * t
+            elif t < ta + tc:
+                x = 0.5 * amax * ta * ta + vmax * (t - ta)
+            elif t < T:
+                r = T - t
+                x = dist - 0.5 * amax * r * r
+            else:
+                x = dist
+            return x / dist
+
+        return T, s
+
+    def _settle(self, q_goal) -> None:
+        for _ in range(int(0.2 / self.control_period_s)):
+            if np.max(np.abs(self.world.q() - q_goal)) < 1e-6 or not self._period(q_goal, np.zeros(6)):
+                return
+
+    # ------------------------------------------------------------------ control
+    def moveJ(self, q: list[float], speed: float = 1.05, acceleration: float = 1.4) -> bool:
+        q_goal = np.asarray(q, dtype=float)
+        if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
+            raise ValueError(f"moveJ needs 6 finite joint values, got {q!r}")
+        bad = [i for i in range(6) if not self._limits[i, 0] <= q_goal[i] <= self._limits[i, 1]]
+        if bad:
+            raise ValueError(f"moveJ target violates the limits of joint(s) {[i + 1 for i in bad]}: {q_goal.tolist()}")
+        if self._stopped:
+            return False
+        self._mode = "idle"
+        q0 = self._q_cmd.copy()
+        dq = q_goal - q0
+        dist = float(np.max(np.abs(dq)))
+        T, s = self._trapezoid(dist, min(speed, self.p.max_joint_speed_rad_s), acceleration)
+        dt = self.control_period_s
+        n = int(math.ceil(T / dt))
+        prev = q0
+        for k in range(1, n + 1):
+            qk = q0 + dq * s(k * dt)
+            if not self._period(qk, (qk - prev) / dt):
+                return False
+            prev = qk
+        self._settle(q_goal)
+        self._T_cmd = self._fk(q_goal)
+        return not self._stopped
+
+    def moveL(self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2) -> bool:
+        T_goal = kin.pose_to_T(np.asarray(pose, float))
+        if not np.all(np.isfinite(T_goal)):
+            raise ValueError(f"moveL needs a finite pose, got {pose!r}")
+        T0 = self._fk(self._q_cmd)
+        dp = T_goal[:3, 3] - T0[:3, 3]
+        rv = kin.rotvec_between(T0[:3, :3], T_goal[:3, :3])
+        lin, ang = float(np.linalg.norm(dp)), float(np.linalg.norm(rv))
+        # ur_rtde: `speed` is m/s for translation and, for rotation, rad/s
+        Tl, sl = self._trapezoid(lin, speed, acceleration)
+        Ta, sa = self._trapezoid(ang, speed, acceleration)
+        s = sl if Tl >= Ta else sa
+        dur = max(Tl, Ta)
+        dt = self.control_period_s
+        n = max(int(math.ceil(dur / dt)), 1)
+
+        def T_at(x: float) -> np.ndarray:
+            T = np.eye(4)
+            T[:3, :3] = kin.rotvec_to_matrix(rv * x) @ T0[:3, :3]
+            T[:3, 3] = T0[:3, 3] + dp * x
+            return T
+
+        # check the whole path before moving: reachable, within limits, no jump through a singularity
+        path = [self._q_cmd.copy()]
+        checks = max(8, min(200, int(lin / 0.002) + int(ang / 0.02)))
+        for j in range(1, checks + 1):
+            qj = self._ik(T_at(j / checks), path[-1])
+            if np.max(np.abs(qj - path[-1])) > 0.5:
+                raise ValueError(f"moveL to {list(pose)} passes through a singularity (joint jump)")
+            path.append(qj)
+        if self._stopped:
+            return False
+        self._mode = "idle"
+        prev = self._q_cmd.copy()
+        for k in range(1, n + 1):
+            qk = self._ik(T_at(s(k * dt)), prev)
+            if not self._period(qk, (qk - prev) / dt):
+                return False
+            prev = qk
+        self._settle(prev)
+        self._T_cmd = T_goal
+        return not self._stopped
+
+    def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
+        xd = np.asarray(xd, dtype=float)
+        if xd.shape != (6,) or not np.all(np.isfinite(xd)):
+            raise ValueError(f"speedL needs 6 finite values, got {xd!r}")
+        if self._stopped:
+            return False
+        if self._mode != "speed":
+            self._T_cmd = self._fk(self._q_cmd)
+            self._xd = np.zeros(6)
+        self._mode = "speed"
+        self._xd_target = xd
+        self._speed_acc = max(acceleration, 1e-6)
+        self._speed_until_s = self.world.time_s + time if time > 0 else math.inf
+        return True
+
+    def servoL(self, pose, speed, acceleration, time, lookahead_time, gain) -> bool:
+        T = kin.pose_to_T(np.asarray(pose, float))
+        if self._stopped:
+            return False
+        near = self._servo_q if self._mode == "servo" else self._q_cmd
+        self._servo_q = self._ik(T, near)
+        self._mode = "servo"
+        return True
+
+    def stopL(self, a: float = 10.0) -> None:
+        if self._mode == "speed" and not self._stopped:
+            self._xd_target = np.zeros(6)
+            self._speed_acc = max(a, 1e-6)
+            for _ in range(int(2.0 / self.control_period_s)):
+                if not np.any(self._xd):
+                    break
+                self._speed_update()
+        self._mode = "idle"
+
+    def _speed_update(self) -> None:
+        dt = self.control_period_s
+        target = self._xd_target if self.world.time_s < self._speed_until_s else np.zeros(6)
+        step = target - self._xd
+        lim = self._speed_acc * dt
+        nrm = float(np.linalg.norm(step))
+        self._xd = target.copy() if nrm <= lim else self._xd + step * (lim / nrm)
+        T = self._T_cmd.copy()
+        T[:3, 3] += self._xd[:3] * dt
+        T[:3, :3] = kin.rotvec_to_matrix(self._xd[3:] * dt) @ T[:3, :3]
+        try:
+            q = self._ik(T, self._q_cmd)
+        except ValueError as exc:
+            self._protective_stop(f"speedL: {exc}")
+            self.world.step_period()
+            return
+        self._T_cmd = T
+        self._period(q, (q - self._q_cmd) / dt)
+
+    def triggerProtectiveStop(self) -> bool:
+        self._protective_stop("triggerProtectiveStop")
+        return True
+
+    def isProtectiveStopped(self) -> bool:
+        return self._stopped
+
+    def zeroFtSensor(self) -> bool:
+        self._ft_zero = self.world.wrench_base_at_tcp()
+        return True
+
+    def setStandardDigitalOut(self, output_id: int, signal_level: bool) -> bool:
+        self.digital_out[int(output_id)] = bool(signal_level)
+        if int(output_id) == self.gripper_output:
+            return self.world.set_gripper(bool(signal_level))
+        return True
+
+    def initPeriod(self) -> float:
+        return self.world.time_s
+
+    def waitPeriod(self, t_cycle_start: float) -> None:
+        if self._stopped or self._mode == "idle":
+            self._period(self._q_cmd, np.zeros(6))
+        elif self._mode == "speed":
+            self._speed_update()
+        else:  # servo: rate-limited towards the servo target
+            dt = self.control_period_s
+            dq = self._servo_q - self._q_cmd
+            lim = self.p.max_joint_speed_rad_s * dt
+            m = float(np.max(np.abs(dq)))
+            q = self._servo_q if m <= lim else self._q_cmd + dq * (lim / m)
+            self._period(q, (q - self._q_cmd) / dt)
+
+    # ------------------------------------------------------------------ receive
+    def getActualTCPPose(self) -> list[float]:
+        return kin.T_to_pose(self.world.T_base_tcp())
+
+    def getActualQ(self) -> list[float]:
+        return self.world.q().tolist()
+
+    def getActualTCPForce(self) -> list[float]:
+        return (self.world.wrench_base_at_tcp() - self._ft_zero).tolist()
+
+    def robot_time_s(self) -> float:
+        return self.world.time_s
