@@ -196,3 +196,29 @@ class FixedPredictor:
         th, sd = self.answers[min(self.calls, len(self.answers) - 1)]
         self.calls += 1
         return np.full(len(W), th, float), np.full(len(W), sd, float)
+
+
+class GravityLoad:
+    """The tool's weight as a wrist sensor reads it: R^T (0, 0, -m g), torque com × F about the sensor."""
+
+    def __init__(self, mass_kg: float, com_sensor_m=(0.0, 0.0, 0.03)):
+        self.mass = mass_kg
+        self.com = np.asarray(com_sensor_m, float)
+
+    def __call__(self, robot: ScriptedRobot) -> np.ndarray:
+        f = robot.rot.inv().apply([0.0, 0.0, -9.80665 * self.mass])
+        return np.concatenate([f, np.cross(self.com, f)])
+
+
+def scripted_ctx(robot, sensor, tmp_path, guard_params=None):
+    """A RunContext over the scripted cell, with a wrench guard."""
+    import types
+
+    from earphone_plugins.safety.guard import GuardParams, WrenchGuard
+    from pipeline_core.engine import RunContext
+    from pipeline_core.variant import Variant
+
+    loaded = types.SimpleNamespace(recipe=types.SimpleNamespace(variant=Variant()))
+    ctx = RunContext(loaded, tmp_path, 0, {"robot": robot, "ft_sensor": sensor})
+    ctx.guard = WrenchGuard(guard_params or GuardParams(), robot, sensor, ctx.state)
+    return ctx

@@ -1,0 +1,163 @@
+"""Each phase's exit condition on a scripted contact (spring planes), the admittance law,
+gravity compensation, and phase II's handling of uncertain predictions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from assembly_helpers import (TOOL_DOWN, FixedPredictor, GravityLoad, PlaneContact, ScriptedRobot, ScriptedSensor,
+                              scripted_ctx)
+from scipy.spatial.transform import Rotation
+
+from earphone_plugins.assembly.motion import Admittance, ControlLoop, pose_R
+from earphone_plugins.assembly.params import AdmittanceGains, SixPhaseParams
+from earphone_plugins.assembly.phases import PhaseError, Phases
+from earphone_plugins.safety.guard import GuardParams
+from pipeline_core.errors import SafetyStop
+
+K_N_PER_MM = 20.0
+
+
+def cell(tmp_path, contacts, z0_mm=2.0, params=None, guard=None, **sensor_kw):
+    robot = ScriptedRobot([0.0, 0.0, z0_mm / 1000.0, *TOOL_DOWN[3:]])
+    sensor = ScriptedSensor(robot, contacts, **sensor_kw)
+    ctx = scripted_ctx(robot, sensor, tmp_path, guard)
+    p = params or SixPhaseParams()
+    loop = ControlLoop(ctx, ctx.guard, p)
+    return robot, sensor, ctx, loop, Phases(loop, p, ctx)
+
+
+def test_admittance_follows_force_error():
+    dt = 0.002
+    adm = Admittance(AdmittanceGains(max_speed_mm_s=1000), dt)
+    axes = np.array([1, 0, 0, 0, 0, 0], bool)
+    for _ in range(2000):
+        v = adm.step(np.array([4.0, 9, 9, 9, 9, 9]), axes)
+    assert v[0] == pytest.approx(4.0 / 800.0, rel=1e-6)  # steady state ẋ = F / D
+    assert np.all(v[1:] == 0)  # axes outside the selection never move
+    adm = Admittance(AdmittanceGains(stiffness=(2000.0, 0, 0, 0, 0, 0), max_speed_mm_s=1000), dt)
+    for _ in range(5000):
+        adm.step(np.array([4.0, 0, 0, 0, 0, 0]), axes)
+    assert adm.x[0] == pytest.approx(4.0 / 2000.0, rel=1e-3)  # spring equilibrium x = F / K
+
+
+def test_phase_I_exits_on_contact_at_the_top_face_and_flags_a_position_error(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)])
+    p = ph.p
+    out = ph.approach(np.zeros(3), hole_depth_mm=3.0)
+    # exits in the first cycle over the threshold: at most one cycle of travel (0.04 mm -> 0.8 N) past it
+    assert p.contact_force_n <= out["contact_force_n"] <= p.contact_force_n + 0.8 + 0.5
+    assert out["contact_depth_mm"] == pytest.approx(p.contact_force_n / K_N_PER_MM, abs=0.06)
+    assert out["position_error"] is True
+    assert ctx.state.phases[-1]["name"] == "I"
+
+
+def test_phase_I_in_the_hole_goes_straight_to_VI(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)])
+    out = ph.approach(np.zeros(3), hole_depth_mm=3.0)
+    assert out["position_error"] is False
+    assert out["contact_depth_mm"] == pytest.approx(3.0 + ph.p.contact_force_n / K_N_PER_MM, abs=0.06)
+
+
+def test_phase_I_without_a_part_fails(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [])
+    with pytest.raises(PhaseError, match="misplaced"):
+        ph.approach(np.zeros(3), hole_depth_mm=3.0)
+    assert robot.pos[2] < -0.003  # it stopped only past the expected seat, 1 mm margin
+    assert robot.pos[2] > -0.0055
+
+
+def test_phase_IV_exits_on_the_inside_face(tmp_path):
+    u = np.array([np.cos(0.4), np.sin(0.4), 0.0])
+    wall = PlaneContact(u * 0.001, -u, K_N_PER_MM)  # inside face 1 mm ahead along u
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [wall, floor], z0_mm=-0.1)
+    out = ph.slide(u)
+    assert out["travel_mm"] == pytest.approx(1.0 + ph.p.wall_force_n / K_N_PER_MM, abs=0.05)
+    # pressed lightly down while sliding: the floor force settles to press_force_n
+    fz = np.asarray(loop.trace.w_base)[-20:, 2]
+    assert np.all(np.abs(fz - ph.p.press_force_n) < 0.5)
+
+
+def test_phase_IV_without_an_inside_face_fails_at_the_travel_limit(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)], z0_mm=-0.1)
+    with pytest.raises(PhaseError, match="no inside face"):
+        ph.slide(np.array([1.0, 0, 0]))
+
+
+def test_phase_VI_exits_at_the_seat_force_and_reports_depth(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)], z0_mm=0.0)
+    out = ph.insert(np.zeros(3), hole_depth_mm=3.0)
+    assert ph.p.insert_force_n <= float(np.asarray(loop.trace.w_base)[-1, 2]) <= ph.p.insert_force_n + 0.7
+    assert out["depth_mm"] == pytest.approx(3.0 + ph.p.insert_force_n / K_N_PER_MM, abs=0.05)
+
+
+def test_phase_VI_guard_trip_is_a_protective_stop_in_phase_VI(tmp_path):
+    floor = PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)
+    guard = GuardParams(wrench_limits=[130, 130, 5.0, 10, 10, 10])
+    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=0.0, guard=guard)
+    with pytest.raises(SafetyStop) as ei:
+        ph.insert(np.zeros(3), hole_depth_mm=3.0)
+    assert ei.value.event["phase"] == "VI" and ei.value.event["rule"] == "wrench_limit"
+    assert robot.stopped and robot.motion_after_stop == 0
+
+
+def test_phase_II_accepts_a_confident_prediction_that_agrees_with_the_contact(tmp_path):
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
+    # plane contact: centre of pressure at the TCP, phi = 0 -> the contact says theta = 180
+    model = FixedPredictor([(175.0, 2.0)])
+    est = ph.estimate_theta(model, {"cop_offset_mm": [0.0, 0.0]})
+    assert est["theta_deg"] == pytest.approx(175.0) and model.calls == 1
+    assert ctx.state.phases[-1]["name"] == "II" and ctx.state.phases[-1]["reprobes"] == 0
+
+
+def test_phase_II_reprobes_an_uncertain_prediction_then_accepts(tmp_path):
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
+    model = FixedPredictor([(160.0, 40.0), (182.0, 3.0)])
+    est = ph.estimate_theta(model, {"cop_offset_mm": [0.0, 0.0]})
+    assert model.calls == 2 and est["theta_deg"] == pytest.approx(182.0)
+    assert est["tilt_deg"] > ph.p.probe_tilt_deg  # the re-probe tilts further
+
+
+@pytest.mark.parametrize("answers", [[(180.0, 40.0)], [(90.0, 1.0)]], ids=["std", "disagrees"])
+def test_phase_II_fails_rather_than_act_on_an_uncertain_theta(tmp_path, answers):
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
+    with pytest.raises(PhaseError, match="uncertain"):
+        ph.estimate_theta(FixedPredictor(answers), {"cop_offset_mm": [0.0, 0.0]})
+
+
+def test_probe_tilts_towards_phi_and_returns_flat(tmp_path):
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
+    R0 = pose_R(robot.getActualTCPPose())
+    tilts = []
+    orig = loop.cycle
+
+    def spy(cmd):
+        s = orig(cmd)
+        tilts.append((R0.inv() * pose_R(s.pose)).as_rotvec())
+        return s
+
+    loop.cycle = spy
+    ph.probe(phi_deg=90.0, tilt_deg=3.0)
+    deepest = max(tilts, key=np.linalg.norm)
+    # tool frame: tilting so the rim at phi = 90 deg (tool +y) goes down is a rotation about tool +x
+    assert np.rad2deg(np.linalg.norm(deepest)) == pytest.approx(3.0, abs=0.1)
+    assert deepest[0] > 0 and abs(deepest[1]) < 1e-6
+    assert np.rad2deg(np.linalg.norm(tilts[-1])) < 0.05
+
+
+def test_tool_gravity_is_compensated_after_the_tare(tmp_path):
+    p = SixPhaseParams(tool_mass_kg=0.35, tool_com_sensor_mm=(0, 0, 30))
+    robot, sensor, ctx, loop, ph = cell(tmp_path, [GravityLoad(0.35, (0, 0, 0.03))], z0_mm=50.0, params=p)
+    loop.tare()
+    R_t = pose_R(robot.getActualTCPPose()) * Rotation.from_euler("xy", [8, -5], degrees=True)
+    ph.rotate_to(R_t, 60.0)
+    w = loop.hold(0.01).w_base
+    assert np.all(np.abs(w[:3]) < 1e-6) and np.all(np.abs(w[3:]) < 1e-6)
+    # without the model, the tilt shows up as a spurious lateral force of m g sin(angle)
+    raw = loop.last.w_sensor
+    assert np.linalg.norm(raw[:3]) > 0.3
