@@ -1,0 +1,33 @@
+"""Surface-based 3D matching (issue 4): housing poses, horn dispensing, scanner calibration.
+
+Hooks only; Open3D, SciPy and the implementation load when a stage or command is used.
+"""
+
+from __future__ import annotations
+
+from pipeline_core import hookimpl
+
+
+def _stage_factory(params, ctx):
+    from .stage import SurfaceMatchStage
+
+    return SurfaceMatchStage(params, ctx)
+
+
+@hookimpl
+def pipeline_register_stages(register):
+    from .stage import SurfaceMatchParams
+
+    register.stage(
+        "matcher", "surface_match", factory=_stage_factory, params=SurfaceMatchParams,
+        consumes=["scan"], produces=["poses"],
+        description="surface-based matching: support plane, instances, yaw search + point-to-surface ICP",
+    )
+
+
+@hookimpl
+def pipeline_register_commands(cli):
+    from .cli import calibrate_scanner_cmd, match_cmd
+
+    cli.add_command(match_cmd)
+    cli.add_command(calibrate_scanner_cmd)

@@ -1,0 +1,94 @@
+"""Scan-level matching: support plane -> instances -> which part is which -> poses in the base frame.
+
+Used by the ``surface_match`` stage (a brace with two housings and a horn) and by
+``pipeline match`` (one model, N instances).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .model import SurfaceModel
+from .register import Registration, RegistrationParams, match_cluster
+from .scene import Cluster, cluster_instances, fit_support_plane
+
+
+@dataclass
+class InstanceMatch:
+    """One matched instance: pose of the part frame in the *input* frame of the points (mm)."""
+
+    label: str
+    T_in_part: np.ndarray
+    score: float
+    ambiguity: float
+    rms_mm: float
+    cluster: int
+    wall_s: float
+    meta: dict = field(default_factory=dict)
+
+
+@dataclass
+class SceneMatch:
+    instances: list[InstanceMatch]
+    T_in_P: np.ndarray
+    clusters: list[Cluster]
+    preprocess_s: float
+    rejected: list[str] = field(default_factory=list)
+
+
+def _fits(cluster: Cluster, model: SurfaceModel, area_tol: float) -> bool:
+    """Footprint area and height within tolerance of the model's."""
+    ra = cluster.footprint_area_mm2 / max(model.footprint_area_mm2, 1e-9)
+    rh = cluster.height_mm / max(model.height_mm, 1e-9)
+    return (1 - area_tol) <= ra <= (1 + area_tol) and 0.6 <= rh <= 1.4
+
+
+def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], counts: dict[str, int],
+                seed: int, params: RegistrationParams | None = None, up: np.ndarray | None = None,
+                x_hint: np.ndarray | None = None, plane_clearance_mm: float = 0.4, area_tol: float = 0.35,
+                use_plane: bool = True) -> SceneMatch:
+    """Find up to ``counts[g]`` instances of each model group ``g`` in ``points_mm``.
+
+    A group is a list of models competing for the same clusters (the left and right housing:
+    the better-scoring one names the instance). Clusters are assigned to the group whose
+    footprint they fit; each instance takes the best-scoring remaining cluster.
+    """
+    p = params or RegistrationParams()
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    if use_plane:
+        T_in_P = fit_support_plane(points_mm, up, seed, x_hint=x_hint)
+    else:  # no support plane: the frame's own z is "up", everything is one object layer
+        lo = points_mm.min(0) - [0.0, 0.0, 2 * plane_clearance_mm]
+        T_in_P = np.eye(4)
+        T_in_P[:3, 3] = [0.0, 0.0, lo[2]]
+    clusters = cluster_instances(points_mm, T_in_P, plane_clearance_mm=plane_clearance_mm)
+    pre_s = time.perf_counter() - t0
+    instances: list[InstanceMatch] = []
+    rejected: list[str] = []
+    used: set[int] = set()
+    for gname, models in groups.items():
+        cand = [c for c in clusters if c.index not in used and any(_fits(c, m, area_tol) for m in models)]
+        regs: list[tuple[Registration, Cluster, float]] = []
+        for c in cand:
+            t1 = time.perf_counter()
+            reg, _ = match_cluster(models, c.points_P_mm, rng, p)
+            regs.append((reg, c, time.perf_counter() - t1))
+        regs.sort(key=lambda r: -r[0].score)
+        for reg, c, wall in regs[: counts.get(gname, 1)]:
+            used.add(c.index)
+            instances.append(InstanceMatch(
+                label=reg.model, T_in_part=T_in_P @ reg.T_P_part, score=reg.score,
+                ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, wall_s=wall,
+                meta={"rival_model": reg.meta.get("rival_model"), "points": reg.meta.get("points"),
+                      "footprint_area_mm2": c.footprint_area_mm2},
+            ))
+        if len(cand) < counts.get(gname, 1):
+            rejected.append(f"{gname}: {len(cand)} of {counts.get(gname, 1)} instances found "
+                            f"({len(clusters)} clusters above the support plane, "
+                            f"footprints {[round(c.footprint_area_mm2) for c in clusters]} mm^2; "
+                            f"model footprint {round(models[0].footprint_area_mm2)} mm^2)")
+    return SceneMatch(instances, T_in_P, clusters, pre_s, rejected)

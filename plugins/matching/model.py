@@ -1,0 +1,250 @@
+"""Surface models for matching: a mesh (mm) prepared once for fast queries.
+
+A :class:`SurfaceModel` holds, in the part's own frame (``{H}`` for a housing, ``{N}`` for a
+horn, see ``earphone_plugins.parts.geometry``):
+
+* an Open3D ``RaycastingScene`` of the mesh: exact closest points on the surface (fine ICP);
+* a distance grid (voxel size ``grid_mm``) for cheap look-ups during the coarse yaw search;
+* the surface visible from straight above (+z of the part frame), sampled on a regular grid:
+  the points the score counts, their centroid (the coarse translation guess) and the
+  footprint area (to tell which cluster is which part).
+
+The part is assumed to rest with its frame's z axis along the support plane normal, which is
+how the brace holds housings and the nest holds the horn.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from earphone_plugins.parts import TriMesh, horn_mesh, housing_mesh, load_mesh_mm
+from pipeline_core.errors import UserInputError
+
+GRID_MARGIN_MM = 2.5
+
+
+@dataclass
+class SurfaceModel:
+    """A part model ready for matching. All lengths in mm, all points in the part frame."""
+
+    name: str
+    mesh: TriMesh
+    top_points_mm: np.ndarray  # (M, 3) surface seen from +z, on a regular xy grid
+    top_spacing_mm: float
+    footprint_area_mm2: float
+    height_mm: float  # extent along z of the visible surface
+    grid_origin_mm: np.ndarray
+    grid_mm: float
+    distance_grid_mm: np.ndarray  # (nx, ny, nz) float32 unsigned distance to the surface
+    closest_grid_mm: np.ndarray  # (nx, ny, nz, 3) float32 closest surface point of each voxel centre
+    normal_grid: np.ndarray  # (nx, ny, nz, 3) float32 face normal at that closest point
+    edge_grid: np.ndarray  # (nx, ny, nz) bool: that closest point lies on an edge or vertex
+    _scene: object = field(default=None, repr=False)
+
+    @property
+    def top_centroid_mm(self) -> np.ndarray:
+        return self.top_points_mm.mean(axis=0)
+
+    @property
+    def extent_mm(self) -> float:
+        v = self.mesh.vertices_mm
+        return float(np.linalg.norm(v.max(0) - v.min(0)))
+
+    def raycasting_scene(self):
+        if self._scene is None:
+            self._scene = _raycasting_scene(self.mesh)
+        return self._scene
+
+    def closest(self, x_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points, their face normals and whether each lies on an edge/vertex
+        (not inside its face), for (N, 3) points in the part frame."""
+        import open3d as o3d
+
+        res = self.raycasting_scene().compute_closest_points(
+            o3d.core.Tensor(np.ascontiguousarray(x_mm, dtype=np.float32)), nthreads=1)
+        q, n = res["points"].numpy().astype(float), res["primitive_normals"].numpy().astype(float)
+        return q, n, _on_edge(x_mm, q, n)
+
+    def _voxel(self, x_mm: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        idx = np.rint((x_mm - self.grid_origin_mm) / self.grid_mm).astype(np.int64)
+        shape = np.array(self.distance_grid_mm.shape)
+        inside = np.all((idx >= 0) & (idx < shape), axis=-1)
+        idx = np.where(inside[..., None], idx, 0)
+        return (idx[..., 0], idx[..., 1], idx[..., 2]), inside
+
+    def grid_distance(self, x_mm: np.ndarray, cap_mm: float) -> np.ndarray:
+        """Distance to the surface from the grid (nearest voxel), capped; outside the grid = cap."""
+        ijk, inside = self._voxel(x_mm)
+        return np.where(inside, np.minimum(self.distance_grid_mm[ijk], cap_mm), cap_mm)
+
+    def grid_closest(self, x_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Approximate :meth:`closest` from the grid: the nearest voxel centre's closest point and
+        face normal (exact signed distance on faces, within a voxel on edges). Points outside
+        the grid get a far-away closest point (they fall out of every inlier radius)."""
+        ijk, inside = self._voxel(x_mm)
+        q = self.closest_grid_mm[ijk].astype(float)
+        q[~inside] = x_mm[~inside] + 1e3
+        return q, self.normal_grid[ijk].astype(float), self.edge_grid[ijk]
+
+
+def _on_edge(x: np.ndarray, q: np.ndarray, n: np.ndarray, eps_mm: float = 1e-4) -> np.ndarray:
+    """True where ``x - q`` is not along the face normal: the closest point is on an edge."""
+    r = x - q
+    dist = np.linalg.norm(r, axis=1)
+    return (np.abs(np.einsum("ij,ij->i", n, r)) < 0.98 * dist) & (dist > eps_mm)
+
+
+def _raycasting_scene(mesh: TriMesh):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(mesh.vertices_mm.astype(np.float32)),
+                        o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    return scene
+
+
+def _without_degenerate_faces(mesh: TriMesh, min_area_mm2: float = 1e-9) -> TriMesh:
+    """Drop zero-area triangles: their normals are undefined (NaN in Open3D's closest points)."""
+    v = mesh.vertices_mm[mesh.faces]
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    return TriMesh(mesh.vertices_mm, mesh.faces[area > min_area_mm2])
+
+
+def check_mesh(mesh: TriMesh, source: str) -> None:
+    """Reject meshes that cannot be matched: no faces, zero area, non-finite vertices."""
+    if len(mesh.faces) == 0 or len(mesh.vertices_mm) == 0:
+        raise UserInputError(f"{source}: mesh has no triangles (no surface to match)")
+    if not np.all(np.isfinite(mesh.vertices_mm)):
+        raise UserInputError(f"{source}: mesh has non-finite vertex coordinates")
+    if mesh.area_mm2() <= 1e-6:
+        raise UserInputError(f"{source}: mesh has zero surface area (degenerate triangles only)")
+
+
+def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: float = 0.25) -> SurfaceModel:
+    """Prepare ``mesh`` (mm, part frame) for matching. Takes ~0.1-0.3 s; done once per model."""
+    import open3d as o3d
+
+    check_mesh(mesh, name)
+    mesh = _without_degenerate_faces(mesh)
+    scene = _raycasting_scene(mesh)
+    lo, hi = mesh.vertices_mm.min(0), mesh.vertices_mm.max(0)
+    # orthographic view from above: one ray per grid cell, straight down
+    xs = np.arange(lo[0] + top_spacing_mm / 2, hi[0], top_spacing_mm)
+    ys = np.arange(lo[1] + top_spacing_mm / 2, hi[1], top_spacing_mm)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    n = gx.size
+    rays = np.zeros((n, 6), np.float32)
+    rays[:, 0], rays[:, 1], rays[:, 2] = gx.ravel(), gy.ravel(), hi[2] + 10.0
+    rays[:, 5] = -1.0
+    hit = scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)
+    t = hit["t_hit"].numpy()
+    ok = np.isfinite(t)
+    if ok.sum() < 10:
+        raise UserInputError(f"{name}: the mesh shows (almost) no surface from above (+z); "
+                             "is its frame z axis the part's up direction?")
+    top = rays[ok, :3].astype(float)
+    top[:, 2] -= t[ok]
+    # distance grid for the coarse search
+    g0 = lo - GRID_MARGIN_MM
+    dims = np.ceil((hi - lo + 2 * GRID_MARGIN_MM) / grid_mm).astype(int) + 1
+    axes = [g0[i] + grid_mm * np.arange(dims[i]) for i in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+    cp = scene.compute_closest_points(o3d.core.Tensor(pts), nthreads=1)
+    closest = cp["points"].numpy()
+    dist = np.linalg.norm(closest - pts, axis=1).reshape(tuple(dims))
+    model = SurfaceModel(
+        name=name, mesh=mesh, top_points_mm=top, top_spacing_mm=top_spacing_mm,
+        footprint_area_mm2=float(ok.sum() * top_spacing_mm**2), height_mm=float(top[:, 2].max() - lo[2]),
+        grid_origin_mm=g0, grid_mm=grid_mm, distance_grid_mm=dist.astype(np.float32),
+        closest_grid_mm=closest.reshape(tuple(dims) + (3,)).astype(np.float32),
+        normal_grid=cp["primitive_normals"].numpy().reshape(tuple(dims) + (3,)).astype(np.float32),
+        edge_grid=_on_edge(pts, closest, cp["primitive_normals"].numpy()).reshape(tuple(dims)),
+    )
+    model._scene = scene
+    return model
+
+
+@lru_cache(maxsize=32)
+def _cached_variant_model(variant_json: str, part: str) -> SurfaceModel:
+    from pipeline_core.variant import Variant
+
+    variant = Variant.model_validate_json(variant_json)
+    if part == "horn":
+        return build_model(horn_mesh(variant, dispensing_angle_deg=0.0), "horn")
+    return build_model(housing_mesh(variant, side=part), f"{part}_housing")
+
+
+@lru_cache(maxsize=8)
+def _cached_file_model(path: str, mtime: float, name: str) -> SurfaceModel:
+    try:
+        mesh = load_mesh_mm(path)
+    except (FileNotFoundError, ValueError) as exc:
+        raise UserInputError(str(exc)) from None
+    return build_model(mesh, name)
+
+
+def variant_models(variant, base_dir: Path | None = None) -> dict[str, SurfaceModel]:
+    """The three models a brace scan needs: ``left_housing``, ``right_housing`` and ``horn``.
+
+    Generated from the variant's parametric geometry, or, when ``variant.housing.model_mesh``
+    is set, loaded from that file (mm, frame {H}; the right housing is its mirror image).
+    """
+    vjson = variant.model_dump_json()
+    models = {"horn": _cached_variant_model(vjson, "horn")}
+    mesh_path = variant.housing.model_mesh
+    if mesh_path:
+        p = Path(mesh_path)
+        if not p.is_absolute() and base_dir is not None:
+            p = Path(base_dir) / p
+        if not p.exists():
+            raise UserInputError(f"variant.housing.model_mesh: file not found: {p}")
+        left = _cached_file_model(str(p.resolve()), p.stat().st_mtime, "left_housing")
+        models["left_housing"] = left
+        models["right_housing"] = mirrored_model(left, "right_housing")
+    else:
+        models["left_housing"] = _cached_variant_model(vjson, "left")
+        models["right_housing"] = _cached_variant_model(vjson, "right")
+    return models
+
+
+def mirrored_model(model: SurfaceModel, name: str) -> SurfaceModel:
+    """The mirror image of ``model`` about the part frame's y-z plane (x -> -x)."""
+    M = np.diag([-1.0, 1.0, 1.0, 1.0])
+    mesh = model.mesh.transformed(M)
+    mesh.faces = mesh.faces[:, ::-1].copy()
+    return build_model(mesh, name, model.top_spacing_mm, model.grid_mm)
+
+
+def model_from_reference_scan(points_mm: np.ndarray, name: str = "reference", max_edge_mm: float = 0.6,
+                              plane_clearance_mm: float = 0.3) -> tuple[SurfaceModel, np.ndarray]:
+    """A model from a reference scan of one part on its support plane (points in any frame, mm).
+
+    The support plane is found and removed, the remaining 2.5-D surface is triangulated over the
+    plane (Delaunay, triangles with an edge longer than ``max_edge_mm`` dropped). The model frame
+    is the plane frame with its origin under the part's centroid, z along the plane normal.
+    Returns the model and ``T_input_model`` (4x4) so poses can be related to the reference scan.
+    """
+    from scipy.spatial import Delaunay
+
+    from .scene import fit_support_plane
+
+    pts = np.asarray(points_mm, float)
+    T_in_P = fit_support_plane(pts, up=None, seed=0)
+    P = (pts - T_in_P[:3, 3]) @ T_in_P[:3, :3]
+    part = P[P[:, 2] > plane_clearance_mm]
+    if len(part) < 50:
+        raise UserInputError(f"{name}: reference scan has fewer than 50 points above its support plane")
+    c = part[:, :2].mean(0)
+    part[:, :2] -= c
+    tri = Delaunay(part[:, :2])
+    f = tri.simplices
+    e = np.stack([np.linalg.norm(part[f[:, i]] - part[f[:, (i + 1) % 3]], axis=1) for i in range(3)], 1)
+    f = f[e.max(1) <= max_edge_mm]
+    mesh = TriMesh(part, f.astype(np.int64))
+    T_P_model = np.eye(4)
+    T_P_model[:2, 3] = c
+    return build_model(mesh, name), T_in_P @ T_P_model

@@ -1,0 +1,119 @@
+"""Synthetic laser-triangulation scans of a brace for tests and benchmarks (Open3D raycasting).
+
+Not a simulator of the cell (that is ``earphone_plugins.sim``): a small, seeded stand-in so the
+matcher can be tested on meshes alone. The scanner frame {S}: x along the laser line, y along
+the travel of the ball screw, z along the laser (down, away from the sensor). Each profile casts
+one ray per pixel along +z; a point counts only if the camera, ``baseline_mm`` along +y from the
+laser, sees it (``test_occlusions``), so the sides facing away from the camera are shadowed.
+Noise is added along the laser ray; a fraction of pixels drops out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from earphone_plugins.parts import TriMesh, horn_mesh, housing_mesh
+from pipeline_core.interfaces import ScanResult
+
+from .register import rot_z
+
+BRACE_ORIGIN_BASE_MM = np.array([450.0, -120.0, 15.0])
+STANDOFF_MM = 106.0  # Table I working distance
+
+
+@dataclass
+class SyntheticScene:
+    scan: ScanResult
+    T_base_part: dict[str, np.ndarray]
+    dispensing_deg: float
+    meta: dict = field(default_factory=dict)
+
+
+def default_T_base_scanner(yaw_deg: float = 1.5) -> np.ndarray:
+    """Scanner above the brace looking down: x_S ~ x_base, z_S = -z_base."""
+    T = np.eye(4)
+    T[:3, :3] = rot_z(np.deg2rad(yaw_deg)) @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = BRACE_ORIGIN_BASE_MM + np.array([-8.0, 0.0, STANDOFF_MM + 6.0])
+    return T
+
+
+def _pose(xyz, yaw_deg: float, tilt_deg: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [tilt_deg[0], tilt_deg[1], yaw_deg], degrees=True).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+def random_layout(variant, rng: np.random.Generator, jitter_mm: float = 2.0, tilt_deg: float = 0.0) -> dict:
+    """Random poses (base frame, mm) of the two housings and the horn on the brace plane."""
+    h = variant.housing.height_mm
+    tilt = lambda: tuple(rng.uniform(-tilt_deg, tilt_deg, 2)) if tilt_deg else (0.0, 0.0)  # noqa: E731
+    poses = {}
+    for label, dx in (("left_housing", -34.0), ("right_housing", 0.0)):
+        xy = BRACE_ORIGIN_BASE_MM[:2] + [dx, 0.0] + rng.uniform(-jitter_mm, jitter_mm, 2)
+        poses[label] = _pose([*xy, BRACE_ORIGIN_BASE_MM[2] + h], rng.uniform(0, 360), tilt())
+    xy = BRACE_ORIGIN_BASE_MM[:2] + [28.0, 0.0] + rng.uniform(-jitter_mm, jitter_mm, 2)
+    poses["horn"] = _pose([*xy, BRACE_ORIGIN_BASE_MM[2]], rng.uniform(0, 360))
+    return poses
+
+
+def brace_meshes(variant, poses: dict) -> list[TriMesh]:
+    """Brace plane plus the parts at ``poses`` (base frame, mm)."""
+    B = BRACE_ORIGIN_BASE_MM
+    plane = TriMesh(np.array([[B[0] - 80, B[1] - 60, B[2]], [B[0] + 80, B[1] - 60, B[2]],
+                              [B[0] + 80, B[1] + 60, B[2]], [B[0] - 80, B[1] + 60, B[2]]]),
+                    np.array([[0, 1, 2], [0, 2, 3]]))
+    meshes = [plane]
+    for label, T in poses.items():
+        if label == "horn":
+            meshes.append(horn_mesh(variant, 0.0).transformed(T))
+        else:
+            meshes.append(housing_mesh(variant, label.split("_")[0]).transformed(T))
+    return meshes
+
+
+def scan_meshes(meshes: list[TriMesh], T_base_scanner: np.ndarray, rng: np.random.Generator,
+                x_range_mm=(-52.0, 46.0), y_range_mm=(-20.0, 20.0), resolution_x_mm: float = 0.049,
+                pitch_y_mm: float = 0.1, noise_mm: float = 0.003, dropout: float = 0.01,
+                baseline_mm: float = 60.0) -> ScanResult:
+    """Raycast a line scan of ``meshes`` (base frame) from the scanner at ``T_base_scanner``."""
+    import open3d as o3d
+
+    T_S_base = np.linalg.inv(T_base_scanner)
+    scene = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        v = m.vertices_mm @ T_S_base[:3, :3].T + T_S_base[:3, 3]
+        scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(m.faces.astype(np.uint32)))
+    xs = np.arange(x_range_mm[0], x_range_mm[1], resolution_x_mm)
+    ys = np.arange(y_range_mm[0], y_range_mm[1], pitch_y_mm)
+    gy, gx = np.meshgrid(ys, xs, indexing="ij")
+    rays = np.zeros(gx.shape + (6,), np.float32)
+    rays[..., 0], rays[..., 1], rays[..., 5] = gx, gy, 1.0
+    t = scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)["t_hit"].numpy()
+    hit = np.isfinite(t)
+    p = np.stack([gx, gy, np.where(hit, t, 0.0)], axis=-1)
+    cam = np.stack([np.zeros_like(gx), gy + baseline_mm, np.zeros_like(gx)], axis=-1)
+    look = np.concatenate([p, cam - p], axis=-1).astype(np.float32)
+    occluded = scene.test_occlusions(o3d.core.Tensor(look), tnear=1e-3, tfar=1.0, nthreads=1).numpy()
+    ok = hit & ~occluded & (rng.random(hit.shape) >= dropout)
+    z = np.where(ok, p[..., 2] + rng.normal(0.0, noise_mm, hit.shape), np.nan)
+    pts = np.column_stack([gx[ok], gy[ok], z[ok]])
+    return ScanResult(points_scanner_mm=pts, T_base_scanner=T_base_scanner.copy(), profiles_z_mm=z,
+                      resolution_x_mm=resolution_x_mm, pitch_y_mm=pitch_y_mm,
+                      meta={"source": "earphone_plugins.matching.synthetic", "noise_mm": noise_mm})
+
+
+def synthetic_brace_scan(variant, seed: int, *, T_base_scanner: np.ndarray | None = None,
+                         tilt_deg: float = 0.0, **scan_kw) -> SyntheticScene:
+    """A seeded random brace (two housings, one horn) and its scan, with the true poses."""
+    rng = np.random.default_rng(seed)
+    poses = random_layout(variant, rng, tilt_deg=tilt_deg)
+    T_bs = default_T_base_scanner() if T_base_scanner is None else T_base_scanner
+    scan = scan_meshes(brace_meshes(variant, poses), T_bs, rng, **scan_kw)
+    R = poses["horn"][:3, :3]
+    disp = float(np.rad2deg(np.arctan2(R[1, 0], R[0, 0])))
+    return SyntheticScene(scan, poses, disp)
