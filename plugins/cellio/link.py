@@ -84,6 +84,12 @@ class ModbusPlcLink(PlcLink):
             if self.timing.poll_s:
                 time.sleep(self.timing.poll_s)
 
+    @staticmethod
+    def _check_job(job_id: int) -> None:
+        if not 1 <= int(job_id) <= 0xFFFF:
+            raise StageFailed(f"PLC handshake with job id {job_id}: job ids are 1..65535 and come from "
+                              f"wait_for_brace (the scanner stage puts it in the 'job' artifact)")
+
     def _timed(self, name: str, t0: float) -> None:
         self.latencies_s.setdefault(name, []).append(time.perf_counter() - t0)
 
@@ -103,6 +109,7 @@ class ModbusPlcLink(PlcLink):
         return job
 
     def run_scan_axis(self, job_id: int, timeout_s: float) -> None:
+        self._check_job(job_id)
         t0 = time.perf_counter()
         hs = self.timing.handshake_timeout_s
         self.wait("slave", lambda s: s["scan_ack"] == 0 and s["scan_busy"] == 0 and s["scan_done"] == 0, hs,
@@ -116,6 +123,7 @@ class ModbusPlcLink(PlcLink):
         self._timed("scan", t0)
 
     def send_poses(self, job_id: int, poses_base_mm_rad: dict[str, list[float]], timeout_s: float) -> None:
+        self._check_job(job_id)
         try:
             regs, mask = encode_poses(self.regmap, poses_base_mm_rad)
         except ValueError as exc:
@@ -132,6 +140,7 @@ class ModbusPlcLink(PlcLink):
         self._timed("poses", t0)
 
     def report_result(self, job_id: int, success: bool, code: int) -> None:
+        self._check_job(job_id)
         if not 0 <= int(code) <= 0xFFFF:
             raise ValueError(f"result code {code} does not fit a 16-bit register")
         t0 = time.perf_counter()

@@ -11,6 +11,14 @@ from pipeline_core.errors import InfrastructureError
 from .params import LinkTiming
 
 
+def quiet_pymodbus() -> None:
+    """pymodbus logs every timeout, refused connect and frame dump itself; this link reports
+    each fault once, naming the peer. Left alone if the application set a level."""
+    log = logging.getLogger("pymodbus.logging")
+    if log.level == logging.NOTSET:
+        log.setLevel(logging.CRITICAL)
+
+
 class HeartbeatWatch:
     """A heartbeat is dead when it stays unchanged across reads spanning ``timeout_s``."""
 
@@ -43,6 +51,7 @@ class ModbusPeer:
         self.client = ModbusTcpClient(host, port=port, timeout=timing.timeout_s, retries=timing.retries,
                                       reconnect_delay=0, trace_packet=self._trace, name=name)
         self.stats = {"requests": 0, "reconnects": 0}
+        quiet_pymodbus()
 
     def _trace(self, sending: bool, data: bytes) -> bytes:
         if not sending:
@@ -65,13 +74,10 @@ class ModbusPeer:
             f"attempts over {time.monotonic() - t0:.2f} s; is the device on and its Modbus TCP server enabled?")
 
     def _connect_quietly(self) -> bool:
-        log = logging.getLogger("pymodbus.logging")
-        level = log.level
-        log.setLevel(logging.CRITICAL)  # pymodbus logs every refused connect as an error
         try:
             return bool(self.client.connect())
-        finally:
-            log.setLevel(level)
+        except OSError:
+            return False
 
     def close(self) -> None:
         self.client.close()
@@ -103,8 +109,8 @@ class ModbusPeer:
                 if not self.client.connected and not self._connect_quietly():
                     raise ConnectionException("connect failed")
                 rr = request()
-            except ConnectionException as exc:
-                # dropped or refused connection: a holding-register read or write is idempotent,
+            except (ConnectionException, OSError) as exc:
+                # dropped, reset or refused connection: a holding-register read or write is idempotent,
                 # so reconnecting and repeating it is safe
                 self.client.close()
                 if attempt >= self.timing.reconnect_attempts:

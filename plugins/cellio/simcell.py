@@ -39,6 +39,7 @@ class SimPeer:
         self.server = ModbusTcpServer(device, address=(host, port))
         self.port = port
         self._kick = asyncio.Event()
+        self.stopping = False
         self._next_hb = 0.0
         self._wake: float | None = None
         self._prev: dict[str, int] = {}
@@ -89,15 +90,18 @@ class SimPeer:
 
     # ------------------------------------------------------------------ program loop
     async def run(self) -> None:
-        while True:
+        while not self.stopping:
             now = time.monotonic()
             due = [t for t in (self._next_hb, self._wake) if t is not None]
             timeout = max(0.0, min(due) - now) if due else None
             try:
-                await asyncio.wait_for(self._kick.wait(), timeout=timeout)
+                async with asyncio.timeout(timeout):
+                    await self._kick.wait()
             except TimeoutError:
                 pass
             self._kick.clear()
+            if self.stopping:
+                return
             now = time.monotonic()
             img = await self.get_all()
             self.image = dict(img)
@@ -228,6 +232,9 @@ class SimCell:
         return {k: p.port for k, p in self.peers.items()}
 
     def start(self) -> SimCell:
+        from .peer import quiet_pymodbus
+
+        quiet_pymodbus()
         ready = threading.Event()
         failure: list[BaseException] = []
         loop = asyncio.new_event_loop()
@@ -267,6 +274,9 @@ class SimCell:
         return self
 
     async def _shutdown(self) -> None:
+        for p in self.peers.values():
+            p.stopping = True
+            p._kick.set()
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:

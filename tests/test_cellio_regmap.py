@@ -1,0 +1,89 @@
+"""Register map model: validation messages and pose encoding (fixed point and FLOAT32)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pydantic import ValidationError
+
+from earphone_plugins.cellio.params import LinkTiming
+from earphone_plugins.cellio.regmap import RegisterMap, decode_poses, encode_poses, next_job_id
+
+POSE = [412.35, -118.04, 31.25, 0.0123, 3.1, -2.718]
+
+
+def test_default_map_is_valid_and_reads_each_peer_in_one_request():
+    m = RegisterMap()
+    assert m.block_pdu("master") == (0, 13)
+    assert m.block_pdu("robot")[0] == 128
+    lo, n = m.server_range_pdu("robot")
+    assert lo >= 128 and lo + n - 1 <= 255
+
+
+def test_one_based_addressing_shifts_every_pdu_address():
+    d = RegisterMap()
+    shifted = {peer: {k: v + 1 for k, v in getattr(d, peer).model_dump().items()} for peer in ("master", "slave", "robot")}
+    m = RegisterMap(addressing_base=1, **shifted)
+    for peer in ("master", "slave", "robot"):
+        assert m.peer_words_pdu(peer) == d.peer_words_pdu(peer)
+    assert m.pdu(m.robot.poses_start) == 140
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"slave": {"scan_cmd": 3}}, "slave.scan_cmd and slave.scan_ack share address 3"),
+    ({"master": {"result_code": 300}}, "control words span 301 registers"),
+    ({"robot": {"poses_start": 240}}, "general-purpose registers are 128..255"),
+    ({"robot": {"pose_trigger": 141}}, r"robot.pose_trigger \(address 141\) lies inside the pose block"),
+    ({"addressing_base": 1}, "address 0 is below addressing_base 1"),
+    ({"pose_slots": ["horn", "horn"]}, "names must be unique"),
+])
+def test_bad_maps_are_rejected_with_the_field_named(kw, msg):
+    with pytest.raises(ValidationError, match=msg):
+        RegisterMap(**kw)
+
+
+def test_timing_must_detect_a_dead_peer_within_half_a_second():
+    with pytest.raises(ValidationError, match="within 0.5 s"):
+        LinkTiming(timeout_s=0.3, retries=1)
+    assert LinkTiming(timeout_s=0.25, retries=1)
+
+
+def test_fixed_point_is_ur_convention_twos_complement():
+    m = RegisterMap()
+    regs, mask = encode_poses(m, {"right_housing": POSE})
+    assert mask == 0b010
+    block = regs[6:12]
+    assert block[0] == 4124 and block[1] == (-1180) & 0xFFFF  # 0.1 mm, two's complement
+    assert block[3] == 12 and block[5] == (-2718) & 0xFFFF  # mrad
+    back = decode_poses(m, regs, mask)
+    assert list(back) == ["right_housing"]
+    for a, b in zip(back["right_housing"], POSE):
+        assert abs(a - b) <= (0.05 if abs(b) > 5 else 0.0005) + 1e-9
+
+
+@pytest.mark.parametrize("order", ["big", "little"])
+def test_float32_round_trips_in_declared_word_order(order):
+    m = RegisterMap(pose_encoding="float32", float_word_order=order)
+    regs, mask = encode_poses(m, {"left_housing": POSE, "horn": POSE})
+    assert len(regs) == m.pose_block_len == 36 and mask == 0b101
+    back = decode_poses(m, regs, mask)
+    for a, b in zip(back["horn"], POSE):
+        assert math.isclose(a, b, rel_tol=1e-6)
+    other = RegisterMap(pose_encoding="float32", float_word_order="little" if order == "big" else "big")
+    assert decode_poses(other, regs, mask)["horn"][0] != pytest.approx(POSE[0])
+
+
+@pytest.mark.parametrize("poses, msg", [
+    ({"left_housing": [4000.0, 0, 0, 0, 0, 0]}, "40000 0.1 mm, outside INT16"),
+    ({"left_housing": [1.0, float("nan"), 0, 0, 0, 0]}, "non-finite"),
+    ({"lid": POSE}, r"no slot in the register map"),
+    ({"horn": POSE[:5]}, "has 5 values"),
+])
+def test_unsendable_poses_are_refused(poses, msg):
+    with pytest.raises(ValueError, match=msg):
+        encode_poses(RegisterMap(), poses)
+
+
+def test_job_ids_wrap_and_skip_zero():
+    assert next_job_id(0) == 1 and next_job_id(41) == 42 and next_job_id(65535) == 1
