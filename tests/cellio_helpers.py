@@ -90,9 +90,10 @@ class TcpProxy:
 
 
 class GarbageServer:
-    """Accepts Modbus/TCP connections and answers every request with bytes that are no frame."""
+    """Accepts Modbus/TCP connections and answers every request with ``reply(request)``:
+    by default bytes that are no frame."""
 
-    def __init__(self, reply: bytes = b"\xde\xad\xbe\xef\x00\x01\x02\x03"):
+    def __init__(self, reply=lambda request: b"\xde\xad\xbe\xef\x00\x01\x02\x03"):
         self.reply = reply
         self._lsock = socket.socket()
         self._lsock.bind(("127.0.0.1", 0))
@@ -112,8 +113,8 @@ class GarbageServer:
 
     def _serve(self, c):
         try:
-            while c.recv(1024):
-                c.sendall(self.reply)
+            while request := c.recv(1024):
+                c.sendall(self.reply(request))
         except OSError:
             pass
         c.close()
@@ -121,6 +122,11 @@ class GarbageServer:
     def close(self):
         self._stop.set()
         self._lsock.close()
+
+
+def short_reply(request: bytes) -> bytes:
+    """A well-formed read reply with one register, whatever count was asked (same transaction id)."""
+    return request[:2] + bytes.fromhex("0000 0005") + request[6:8] + bytes.fromhex("02 0000")
 
 
 def free_port() -> int:

@@ -8,7 +8,7 @@ import time
 
 from pipeline_core.errors import InfrastructureError
 
-from .params import LinkTiming
+from .params import DEAD_PEER_BUDGET_S, LinkTiming
 
 
 def quiet_pymodbus() -> None:
@@ -59,19 +59,24 @@ class ModbusPeer:
         return data
 
     # ------------------------------------------------------------------ connection
+    def _may_retry(self, attempt: int, delay: float, t_fail: float) -> bool:
+        """Another reconnect only while attempts remain and it can finish inside the dead-peer budget."""
+        finish = time.monotonic() + delay + self.timing.timeout_s
+        return attempt < self.timing.reconnect_attempts and finish - t_fail <= DEAD_PEER_BUDGET_S
+
     def connect(self) -> None:
         """Connect, retrying with backoff; raises InfrastructureError if the server is down."""
         delay = self.timing.reconnect_backoff_s
         t0 = time.monotonic()
-        for attempt in range(self.timing.reconnect_attempts + 1):
-            if self._connect_quietly():
-                return
-            if attempt < self.timing.reconnect_attempts:
-                time.sleep(delay)
-                delay *= 2
-        raise InfrastructureError(
-            f"{self.label}: cannot connect (refused or unreachable) after {self.timing.reconnect_attempts + 1} "
-            f"attempts over {time.monotonic() - t0:.2f} s; is the device on and its Modbus TCP server enabled?")
+        attempt = 0
+        while not self._connect_quietly():
+            if not self._may_retry(attempt, delay, t0):
+                raise InfrastructureError(
+                    f"{self.label}: cannot connect (refused or unreachable) after {attempt + 1} attempts over "
+                    f"{time.monotonic() - t0:.2f} s; is the device on and its Modbus TCP server enabled?")
+            attempt += 1
+            time.sleep(delay)
+            delay *= 2
 
     def _connect_quietly(self) -> bool:
         try:
@@ -102,6 +107,7 @@ class ModbusPeer:
 
         delay = self.timing.reconnect_backoff_s
         attempt = 0
+        t_fail = 0.0
         while True:
             self._rx = b""
             self.stats["requests"] += 1
@@ -113,7 +119,9 @@ class ModbusPeer:
                 # dropped, reset or refused connection: a holding-register read or write is idempotent,
                 # so reconnecting and repeating it is safe
                 self.client.close()
-                if attempt >= self.timing.reconnect_attempts:
+                if attempt == 0:
+                    t_fail = time.monotonic()
+                if not self._may_retry(attempt, delay, t_fail):
                     raise InfrastructureError(
                         f"{self.label}: connection lost during {what}; {attempt} reconnect attempts failed "
                         f"({str(exc).splitlines()[0][:120]})") from None
