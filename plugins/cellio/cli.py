@@ -6,6 +6,8 @@ import time
 
 import click
 
+from pipeline_core.errors import InfrastructureError
+
 
 @click.command("sim-cell")
 @click.option("--host", default="127.0.0.1", show_default=True, help="address to bind (0.0.0.0 for the LAN)")
@@ -28,21 +30,26 @@ def sim_cell(host: str, port: int, unit_id: int, scan_travel_s: float, brace_int
     try:
         cell = SimCell(RegisterMap(), behaviour, host=host, ports=ports, unit_id=unit_id).start()
     except OSError as exc:
-        raise click.ClickException(str(exc)) from None
+        raise InfrastructureError(str(exc)) from None
     try:
         for key, p in cell.ports.items():
-            click.echo(f"{cell.peers[key].name}: {host}:{p} unit {unit_id}")
-        click.echo("register map: docs/register_map.md (addressing base 0, fixed-point poses); Ctrl-C to stop",
-                   err=False)
+            click.echo(f"{cell.peers[key].name}: {host}:{p} unit {unit_id}", nl=True)
+        click.echo("register map: docs/register_map.md (addressing base 0, fixed-point poses); Ctrl-C to stop")
         seen = 0
-        while True:
-            time.sleep(0.2)
+
+        def echo_results() -> int:
             results = cell.peers["master"].results
             for r in results[seen:]:
                 click.echo(f"result: job {r['job_id']} success={r['success']} code={r['code']}")
-            seen = len(results)
-    except KeyboardInterrupt:
-        click.echo("stopping")
+            return len(results)
+
+        try:
+            while True:
+                time.sleep(0.2)
+                seen = echo_results()
+        except KeyboardInterrupt:
+            echo_results()
+            click.echo("stopping")
     finally:
         cell.close()
 
