@@ -100,6 +100,14 @@ class RobotBackend(Backend):
     def getForwardKinematics(self, q: list[float]) -> list[float]:
         """TCP pose for joints ``q``."""
 
+    def teachMode(self) -> bool:
+        """Freedrive: the operator moves the arm by hand (ur_rtde ``teachMode``). Optional."""
+        raise NotImplementedError
+
+    def endTeachMode(self) -> bool:
+        """Leave freedrive (ur_rtde ``endTeachMode``). Optional."""
+        raise NotImplementedError
+
     def robot_time_s(self) -> float:
         """Controller time since connection (simulated time in the sim). Used for cycle time."""
         raise NotImplementedError

@@ -1,0 +1,123 @@
+"""``adaboost_gpr``: Algorithm 1 of the paper (threshold AdaBoost, the AdaBoost.RT family with
+β_t = 1/ε_t²; not scikit-learn's AdaBoost.R2), and its closed-form predictor, eq. (10)-(11).
+
+Fit, member t = 1..T:
+  1. GPR on all samples with the distribution D_t: sample i gets the noise variance
+     ``noise_var / (n·D_t(i))`` (a heavier sample is fitted more tightly); σ² and l are refit
+     by maximising the log marginal likelihood, warm-started from member t-1.
+  2. ε_t = Σ D_t(i) over samples whose wrapped training error |y_t(W_i) - θ_i| > φ (degrees).
+  3. β_t = 1/ε_t²; D_{t+1}(i) ∝ D_t(i)·β_t for those samples, D_t(i) otherwise.
+Guards: ε_t = 0 (no sample beyond φ) -> ε_t is clamped to ``0.5/n`` and boosting stops, since
+D would not change and every later member would be the same; ε_t = 1 (every sample beyond φ)
+-> log β_t = 0, the member gets no weight and boosting stops for the same reason. If no member
+has weight, the fit fails naming φ.
+
+Output (wrap-safe form of step 15): members are combined in (sin θ, cos θ) space,
+``y(W) = Σ_t log β_t · k_t(W, W̄)ᵀ α_t / Σ_t log β_t`` with ``α_t = (K_t + Σ_t)⁻¹ [sin θ', cos θ']``,
+then θ = atan2. All members share the training inputs W̄, so prediction is one distance
+computation and one stacked (T, n) kernel evaluation (eq. 10); α_t already carries its
+normalised log β_t weight (eq. 11).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from pipeline_core.errors import UserInputError
+from pipeline_core.variant import StrictModel
+
+from .angles import err_deg, from_sincos, to_sincos
+from .gp import SQRT3, fit_sklearn_gp, kernel_params, pairwise_dist, sk_kernel, standardizer
+from .modelio import require
+from .regressors import Fitted
+
+
+class AdaBoostGprParams(StrictModel):
+    n_members: int = Field(10, ge=1, le=200, description="T, the number of weak GPR learners")
+    threshold_deg: float = Field(2.0, gt=0, lt=180, description="φ: absolute wrapped error (deg) beyond which a "
+                                                                  "training prediction counts as incorrect")
+    noise_var: float = Field(1e-2, gt=0, le=1, description="σ_n² of a sample of average weight (sin/cos units)")
+    standardize: bool = Field(True, description="z-score each wrench column before the isotropic kernel")
+    n_restarts: int = Field(0, ge=0, le=20, description="extra LML optimiser restarts per member")
+    seed: int = Field(0, description="seed of the optimiser restarts")
+
+
+def member_noise(D: np.ndarray, noise_var: float) -> np.ndarray:
+    """Per-sample noise variance for distribution D (weight n·D, floored)."""
+    w = np.maximum(len(D) * D, 1e-9)
+    return noise_var / w
+
+
+def fit_adaboost_gpr(W: np.ndarray, theta_deg: np.ndarray, p: AdaBoostGprParams) -> Fitted:
+    mean, scale = standardizer(W, p.standardize)
+    X = (W - mean) / scale
+    Y = to_sincos(theta_deg)
+    n = len(X)
+    D = np.full(n, 1.0 / n)
+    eps_floor = 0.5 / n
+    kernel = sk_kernel(noise=None)
+    members, s2s, lengths, alphas, log_betas, eps_list, dists = [], [], [], [], [], [], []
+    for _t in range(p.n_members):
+        dists.append(D.copy())
+        gp = fit_sklearn_gp(X, Y, seed=p.seed, n_restarts=p.n_restarts, alpha=member_noise(D, p.noise_var),
+                            kernel=kernel)
+        kernel = gp.kernel_  # warm start of the next member
+        miss = err_deg(from_sincos(gp.predict(X)), theta_deg) > p.threshold_deg
+        eps = float(D[miss].sum())
+        eps_list.append(eps)
+        s2, length, _ = kernel_params(gp.kernel_)
+        members.append(gp)
+        s2s.append(s2)
+        lengths.append(length)
+        alphas.append(gp.alpha_)
+        if eps >= 1.0 - 1e-12:
+            log_betas.append(0.0)
+            break
+        eps_eff = max(eps, eps_floor)
+        beta = 1.0 / eps_eff**2
+        log_betas.append(float(np.log(beta)))
+        if eps <= 0.0:
+            break
+        D = D * np.where(miss, beta, 1.0)
+        D = D / D.sum()
+    lb = np.array(log_betas)
+    if lb.sum() <= 0.0:
+        raise UserInputError(f"adaboost_gpr: every training prediction of the first member is off by more than "
+                             f"threshold_deg = {p.threshold_deg}°: no member gets weight; raise threshold_deg")
+    weights = lb / lb.sum()
+    A = weights[:, None, None] * np.stack(alphas)  # eq. (11), normalised
+    arrays = {"x_mean": mean, "x_scale": scale, "X": X, "s2": np.array(s2s), "length": np.array(lengths),
+              "A": A, "log_beta": lb, "eps": np.array(eps_list)}
+    info = {"n_members": int(len(lb)), "eps": eps_list, "log_beta": log_betas, "sigma2": s2s,
+            "length_scale": lengths, "threshold_deg": p.threshold_deg}
+    fitted = Fitted("adaboost_gpr", arrays, info, members)
+    fitted.info["distributions"] = [d.tolist() for d in dists]
+    return fitted
+
+
+class AdaBoostGprPredictor:
+    """Eq. (10): one (T, n) Matern evaluation, one contraction with the stacked α_t."""
+
+    method = "adaboost_gpr"
+    ARRAYS = ("x_mean", "x_scale", "X", "s2", "length", "A")
+
+    def __init__(self, arrays: dict, file: str = "<memory>"):
+        require(arrays, self.ARRAYS, file)
+        self.x_mean = np.asarray(arrays["x_mean"], float)
+        self.x_scale = np.asarray(arrays["x_scale"], float)
+        self.X = np.ascontiguousarray(arrays["X"], float)
+        self.s2 = np.asarray(arrays["s2"], float)[:, None, None]
+        self.c = (SQRT3 / np.asarray(arrays["length"], float))[:, None, None]
+        self.A = np.ascontiguousarray(arrays["A"], float)
+        self.n_members = len(self.A)
+
+    def predict_sincos(self, wrench: np.ndarray) -> np.ndarray:
+        Q = (np.atleast_2d(np.asarray(wrench, dtype=float)) - self.x_mean) / self.x_scale
+        a = self.c * pairwise_dist(Q, self.X)  # (T, m, n)
+        K = self.s2 * (1.0 + a) * np.exp(-a)
+        return np.einsum("tmn,tnc->mc", K, self.A)
+
+    def predict(self, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sc = self.predict_sincos(wrench)
+        return from_sincos(sc), np.full(len(sc), np.nan)

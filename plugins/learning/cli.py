@@ -1,0 +1,205 @@
+"""Commands ``pipeline train``, ``evaluate``, ``table3`` and ``teach`` (see docs/learning.md)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from pathlib import Path
+
+import click
+
+from pipeline_core.errors import Issue, UserInputError
+
+
+def _console():
+    from rich.console import Console
+
+    c = Console()
+    return c if c.is_terminal else Console(width=150)
+
+
+def _parse_kv(items: tuple[str, ...], where: str) -> dict:
+    """``key=value`` pairs (values parsed as YAML scalars)."""
+    import yaml
+
+    out: dict = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise UserInputError([Issue(where, None, None, item, "expected KEY=VALUE")])
+        try:
+            out[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise UserInputError([Issue(where, None, None, key, f"value is not valid YAML: {exc}")]) from None
+    return out
+
+
+def _method_params(methods: list[str], items: tuple[str, ...]) -> dict:
+    """``--param METHOD.key=value`` -> {method: params model}."""
+    from .methods import parse_params
+
+    raw: dict[str, dict] = {m: {} for m in methods}
+    for key, value in _parse_kv(items, "--param").items():
+        m, sep, k = key.partition(".")
+        if not sep or m not in raw:
+            raise UserInputError([Issue("--param", None, None, key, f"expected METHOD.key=value with METHOD one of "
+                                                                    f"{', '.join(methods)}")])
+        raw[m][k] = value
+    return {m: parse_params(m, v, f"--param {m}") for m, v in raw.items()}
+
+
+# --------------------------------------------------------------------------- train
+
+
+@click.command("train")
+@click.option("--data", "data", required=True, type=click.Path(dir_okay=False), help="taught CSV")
+@click.option("--method", "method_name", required=True, help="svr, gpr, adaboost_gpr or contact_gpr")
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="model file to write (.npz)")
+@click.option("--param", "params", multiple=True, metavar="KEY=VALUE", help="training parameter, e.g. n_members=10")
+def train_cmd(data: str, method_name: str, out: str, params: tuple[str, ...]) -> None:
+    """Fit one regressor on a taught dataset and write its model file."""
+    from .dataset import load_dataset
+    from .methods import method, parse_params, save, train
+
+    m = method(method_name)
+    p = parse_params(m.name, _parse_kv(params, "--param"))
+    if not out.endswith(".npz"):
+        raise UserInputError([Issue("--out", None, None, "out", f"model files are .npz, got {out!r}")])
+    ds = load_dataset(data)
+    fitted = train(m.name, ds, p)
+    save(fitted, out, p, ds)
+    info = {k: v for k, v in fitted.info.items() if k != "distributions"}
+    _console().print(f"{m.name}: trained on {len(ds)} contacts from {data} -> {out}", markup=False)
+    click.echo(json.dumps(info, default=float))
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+@click.command("evaluate")
+@click.option("--train", "train_path", required=True, type=click.Path(dir_okay=False), help="training CSV")
+@click.option("--test", "tests", required=True, multiple=True, type=click.Path(dir_okay=False), help="test CSV (repeat)")
+@click.option("--methods", default="svr,gpr,adaboost_gpr,contact_gpr", show_default=True, help="comma-separated")
+@click.option("--param", "params", multiple=True, metavar="METHOD.KEY=VALUE", help="e.g. adaboost_gpr.n_members=20")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the scores as JSON")
+@click.option("--plots", "plots", type=click.Path(file_okay=False), default=None, help="write Fig. 9 / Fig. 10 PNGs")
+def evaluate_cmd(train_path, tests, methods, params, json_out, plots) -> None:
+    """Train each method on --train and score it on every --test (wrapped errors, degrees)."""
+    from .dataset import load_dataset
+    from .evaluate import evaluate, render_table, write_json, write_plots
+    from .methods import method
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    for n in names:
+        method(n)
+    mparams = _method_params(names, params)
+    train_ds = load_dataset(train_path)
+    test_ds = [load_dataset(t) for t in tests]  # every file validated before any work
+    ev = evaluate(train_ds, test_ds, names, mparams)
+    console = _console()
+    render_table(ev, console, title=f"wrapped RMSE (deg), trained on {Path(train_path).name}")
+    if json_out:
+        write_json(ev, Path(json_out))
+        console.print(f"wrote {json_out}", markup=False)
+    if plots:
+        for f in write_plots(ev, train_ds, Path(plots)):
+            console.print(f"wrote {f}", markup=False)
+
+
+# --------------------------------------------------------------------------- table3
+
+
+@click.command("table3")
+@click.argument("recipe", type=click.Path(dir_okay=False))
+@click.option("--source", type=click.Choice(["model", "cell"]), default="model", show_default=True,
+              help="model: the analytic contact model; cell: `teach` on the recipe's cell (the simulated cell)")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None, help="folder (default runs/<name>)")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the scores as JSON")
+@click.option("--plots", is_flag=True, help="write Fig. 9 / Fig. 10 PNGs into the out folder")
+@click.option("--update-models", is_flag=True, help="also write each stage's model file named in the recipe")
+@click.option("--repeats", type=click.IntRange(1, 100), default=1, show_default=True,
+              help="repeat with seeds seed, seed+1, ... and report the mean RMSE")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="override a recipe value")
+def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, repeats, overrides) -> None:
+    """Reproduce Table III: teach on Pose 0 at 8°, test on Poses 0, 1, 2 at 15°, beside the paper."""
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    from .evaluate import evaluate, mean_evaluation, render_beside_paper, render_table, write_json, write_plots
+    from .methods import METHODS, save
+    from .table3 import TEST, TRAIN, cell_datasets, model_datasets, recipe_methods
+
+    loaded = load_recipe(recipe, get_plugins().registry, list(overrides))
+    stages = recipe_methods(loaded)
+    if not stages:
+        raise UserInputError([Issue(recipe, None, None, "stages", "no regressor stage of plugin `learning` "
+                                                                  f"({', '.join(METHODS)}) in the recipe")])
+    out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
+    console = _console()
+    source_note = "analytic contact model" if source == "model" else "pipeline teach on the recipe's cell"
+    console.print(f"Table III protocol: train Pose {TRAIN['pose']} at {TRAIN['spacing_deg']:g}° "
+                  f"({TRAIN['n_points']} points), test Poses {', '.join(map(str, TEST['poses']))} at "
+                  f"{TEST['spacing_deg']:g}° ({TEST['n_points']} points); source: {source_note}", markup=False)
+    names = [m for _, m in stages]
+    runs = []
+    for r in range(repeats):
+        seed = loaded.recipe.seed + r
+        folder = out if repeats == 1 else out / f"seed{seed}"
+        if source == "model":
+            data = model_datasets(loaded.recipe.variant, seed, folder)
+        else:
+            data = cell_datasets(loaded, folder, console, seed=seed)
+        runs.append((data, evaluate(data.train, data.tests, names)))
+    data, ev = runs[0]
+    if repeats > 1:
+        ev = mean_evaluation([e for _, e in runs])
+    render_table(ev, console, title=f"wrapped RMSE (deg), source {source}"
+                 + (f", mean of {repeats} seeds" if repeats > 1 else ""))
+    render_beside_paper(ev, console, data.poses)
+    extra = {"source": source, "poses": data.poses, "train": data.train.path, "repeats": repeats,
+             "seeds": [loaded.recipe.seed + r for r in range(repeats)]}
+    if repeats > 1:
+        extra["per_seed"] = [e.to_json() for _, e in runs]
+    write_json(ev, Path(json_out) if json_out else out / "table3.json", extra)
+    for key, name in stages:
+        save(runs[0][1].fitted[name], out / f"{key}.npz", METHODS[name].params(), data.train)
+        if update_models:
+            ref = next(s for s in loaded.recipe.stages if s.key == key)
+            target = loaded.recipe_dir / ref.params["model"]
+            save(runs[0][1].fitted[name], target, METHODS[name].params(), data.train)
+            console.print(f"updated {target}", markup=False)
+    if plots:
+        for f in write_plots(runs[0][1], data.train, out):
+            console.print(f"wrote {f}", markup=False)
+    console.print(f"data, models and table3.json in {out}", markup=False)
+
+
+# --------------------------------------------------------------------------- teach
+
+
+@click.command("teach")
+@click.argument("recipe", type=click.Path(dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="dataset CSV to write")
+@click.option("--mode", type=click.Choice(["auto", "scripted", "operator"]), default="auto", show_default=True,
+              help="auto: scripted on a simulated robot (plugin sim_*), operator (freedrive + prompt) otherwise")
+@click.option("--pose", type=int, default=None, help="pose label written to the data (e.g. 0, 1, 2)")
+@click.option("--housing-pose", default=None, metavar="X,Y,Z,RX,RY,RZ",
+              help="housing frame in the base: mm and axis-angle rad (default: the recipe's scanner + matcher)")
+@click.option("--horn-pose", default=None, metavar="X,Y,Z,RX,RY,RZ",
+              help="horn in its nest (mm, rad) to pick it first (default: the matcher's horn, if any)")
+@click.option("--no-pick", is_flag=True, help="the horn is already in the gripper")
+@click.option("--teach", "teach_items", multiple=True, metavar="KEY=VALUE", help="teach parameter, e.g. n_points=24")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="override a recipe value")
+def teach_cmd(recipe, out, mode, pose, housing_pose, horn_pose, no_pick, teach_items, overrides) -> None:
+    """Teach contacts on the recipe's cell and write DATA.csv (+ DATA.json sidecar)."""
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    from .cellrun import run_teach, teach_params
+
+    p = teach_params(_parse_kv(teach_items, "--teach"))
+    loaded = load_recipe(recipe, get_plugins().registry, list(overrides))
+    with contextlib.ExitStack() as stack:
+        n = run_teach(loaded, p, Path(out), stack, mode=mode, pose=pose, housing_pose=housing_pose,
+                      horn_pose=horn_pose, pick=not no_pick, console=_console())
+    _console().print(f"wrote {n} contacts to {out}", markup=False)

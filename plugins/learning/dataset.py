@@ -1,0 +1,165 @@
+"""Taught datasets: CSV ``fx,fy,fz,tx,ty,tz,theta_deg`` (+ ignored extra columns) and a JSON sidecar.
+
+Units: N, N·m, degrees. Rows are validated one by one; every problem names the file, the
+line (the header is line 1) and the column, and is raised together as a UserInputError
+(exit 2). Values that look like the wrong unit are rejected:
+
+* a force beyond the Gamma's overload (1200 N lateral, 4100 N axial) -> probably mN, not N;
+* a torque beyond 79 N·m (82 N·m about z) -> probably N·mm, not N·m;
+* ``|theta_deg| > 720`` -> not degrees; a whole ``theta_deg`` column within ±2π that spans
+  more than 90 "degrees"' worth of radians (π/2) -> radians, not degrees.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline_core.engine import write_atomic
+from pipeline_core.errors import Issue, UserInputError
+
+WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
+COLUMNS = (*WRENCH_COLUMNS, "theta_deg")
+#: per-axis limit beyond which a value is taken for a unit mistake (Gamma SI-130-10 overload)
+UNIT_LIMITS = {"fx": (1200.0, "N (mN given?)"), "fy": (1200.0, "N (mN given?)"), "fz": (4100.0, "N (mN given?)"),
+               "tx": (79.0, "N·m (N·mm given?)"), "ty": (79.0, "N·m (N·mm given?)"), "tz": (82.0, "N·m (N·mm given?)")}
+MIN_ROWS = 3
+SIDECAR_SUFFIX = ".json"
+
+
+@dataclass
+class Dataset:
+    """A validated dataset: ``wrench`` (n, 6) N and N·m, ``theta_deg`` (n,)."""
+
+    wrench: np.ndarray
+    theta_deg: np.ndarray
+    path: str = "<memory>"
+    extra: dict[str, list[str]] = field(default_factory=dict)
+    sidecar: dict | None = None
+
+    def __len__(self) -> int:
+        return len(self.theta_deg)
+
+
+def sidecar_path(csv_path: Path) -> Path:
+    return Path(csv_path).with_suffix(SIDECAR_SUFFIX)
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Read and validate a taught CSV. Raises UserInputError listing every problem."""
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UserInputError([Issue(file, None, None, "", "dataset file not found")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserInputError([Issue(file, None, None, "", f"cannot read dataset: {exc}")]) from None
+    rows = list(csv.reader(io.StringIO(text)))
+    expected = ",".join(COLUMNS)
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise UserInputError([Issue(file, 1, 1, "", f"empty file; expected the header {expected}")])
+    header = [h.strip().lower() for h in rows[0]]
+    issues: list[Issue] = []
+    dup = sorted({h for h in header if header.count(h) > 1 and h})
+    if dup:
+        issues.append(Issue(file, 1, 1, "", f"column(s) {', '.join(dup)} appear twice in the header"))
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        hint = ""
+        if all(_is_number(h) for h in header if h):
+            hint = " (the first line holds numbers: the header row is missing)"
+        issues.append(Issue(file, 1, 1, "", f"missing column(s) {', '.join(missing)}; expected the header "
+                                          f"{expected} (extra columns allowed){hint}"))
+    if issues:
+        raise UserInputError(issues)
+    idx = {c: header.index(c) for c in COLUMNS}
+    extra_cols = [h for h in header if h and h not in COLUMNS]
+    values: list[list[float]] = []
+    extra: dict[str, list[str]] = {c: [] for c in extra_cols}
+    lines: list[int] = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in row):
+            continue  # blank line
+        if len(row) != len(header):
+            issues.append(Issue(file, line, 1, "", f"{len(row)} fields, the header has {len(header)}"))
+            continue
+        vals = []
+        for c in COLUMNS:
+            col = idx[c] + 1
+            raw = row[idx[c]].strip()
+            try:
+                v = float(raw)
+            except ValueError:
+                issues.append(Issue(file, line, col, c, f"not a number: {raw!r}"))
+                vals.append(math.nan)
+                continue
+            if not math.isfinite(v):
+                issues.append(Issue(file, line, col, c, f"not finite: {raw!r} (NaN and inf are not allowed)"))
+            elif c in UNIT_LIMITS and abs(v) > UNIT_LIMITS[c][0]:
+                limit, unit = UNIT_LIMITS[c]
+                issues.append(Issue(file, line, col, c, f"{v:g} exceeds the sensor's overload {limit:g}: "
+                                                      f"wrong unit? expected {unit}"))
+            elif c == "theta_deg" and abs(v) > 720.0:
+                issues.append(Issue(file, line, col, c, f"{v:g} is not an angle in degrees (|theta| > 720)"))
+            vals.append(v)
+        values.append(vals)
+        lines.append(line)
+        for c in extra_cols:
+            extra[c].append(row[header.index(c)])
+    if not issues and len(values) < MIN_ROWS:
+        issues.append(Issue(file, len(rows), 1, "", f"{len(values)} data row(s); at least {MIN_ROWS} are needed"))
+    if not issues:
+        theta = np.array([v[6] for v in values])
+        if np.all(np.abs(theta) <= 2 * math.pi + 1e-9) and np.ptp(theta) > math.pi / 2:
+            k = int(np.argmax(np.abs(theta)))
+            issues.append(Issue(file, lines[k], idx["theta_deg"] + 1, "theta_deg",
+                                f"every theta lies within ±2π and they span {np.ptp(theta):.3g}: "
+                                "these look like radians; expected degrees"))
+    if issues:
+        raise UserInputError(issues)
+    a = np.array(values, dtype=float)
+    side = sidecar_path(path)
+    sidecar = None
+    if side.exists():
+        try:
+            sidecar = json.loads(side.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise UserInputError([Issue(str(side), None, None, "", f"sidecar is not valid JSON: {exc}")]) from None
+    return Dataset(a[:, :6], a[:, 6], file, extra, sidecar)
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def dataset_csv(wrench: np.ndarray, theta_deg: np.ndarray, extra: dict[str, list] | None = None) -> str:
+    """The CSV text of a dataset (6 decimals for N, 7 for N·m, 4 for degrees)."""
+    extra = extra or {}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([*COLUMNS, *extra])
+    for i in range(len(theta_deg)):
+        f = wrench[i]
+        w.writerow([*(f"{x:.6f}" for x in f[:3]), *(f"{x:.7f}" for x in f[3:6]), f"{theta_deg[i]:.4f}",
+                    *(extra[c][i] for c in extra)])
+    return buf.getvalue()
+
+
+def write_dataset(path: str | Path, wrench: np.ndarray, theta_deg: np.ndarray,
+                  extra: dict[str, list] | None = None, sidecar: dict | None = None) -> None:
+    """Write the CSV (and the JSON sidecar if given), each atomically."""
+    path = Path(path)
+    write_atomic(path, dataset_csv(np.asarray(wrench, float), np.asarray(theta_deg, float), extra))
+    if sidecar is not None:
+        write_atomic(sidecar_path(path), json.dumps(sidecar, indent=2, sort_keys=True) + "\n")

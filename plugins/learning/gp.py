@@ -1,0 +1,93 @@
+"""Gaussian-process pieces shared by ``gpr``, ``adaboost_gpr`` and ``contact_gpr``.
+
+Eq. (9): ``k(W, W') = σ² (1 + √3 r / l) exp(-√3 r / l)``, ``r = ||W - W'||`` (Matern ν = 3/2),
+evaluated here in closed form with numpy so prediction never goes through scikit-learn;
+scikit-learn's GaussianProcessRegressor is used to *fit* (σ and l by maximising the log
+marginal likelihood, L-BFGS-B with seeded restarts).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SQRT3 = float(np.sqrt(3.0))
+
+
+def standardizer(W: np.ndarray, enabled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column mean and scale of the training wrenches (identity if not ``enabled``).
+
+    Forces (N) and torques (N·m) differ by two orders of magnitude; an isotropic kernel on
+    raw W would ignore the torques, so by default every column is z-scored first.
+    """
+    d = W.shape[1]
+    if not enabled:
+        return np.zeros(d), np.ones(d)
+    scale = W.std(axis=0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    return W.mean(axis=0), scale
+
+
+def pairwise_dist(Q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Euclidean distances (m, n) between rows of Q (m, d) and X (n, d)."""
+    diff = Q[:, None, :] - X[None, :, :]
+    return np.sqrt(np.einsum("mnd,mnd->mn", diff, diff))
+
+
+def matern32(dist: np.ndarray, s2, length) -> np.ndarray:
+    """Eq. (9) on precomputed distances; ``s2`` = σ², ``length`` = l (broadcast)."""
+    a = SQRT3 * dist / length
+    return s2 * (1.0 + a) * np.exp(-a)
+
+
+def sk_kernel(length_scale_bounds=(1e-2, 1e4), constant_bounds=(1e-3, 1e5), noise: float | None = 1e-2,
+              noise_bounds=(1e-6, 1.0)):
+    """σ² · Matern(l, ν=3/2) [+ White(σ_n²)] for scikit-learn's fit."""
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+    k = ConstantKernel(1.0, constant_bounds) * Matern(length_scale=1.0, length_scale_bounds=length_scale_bounds, nu=1.5)
+    if noise is not None:
+        k = k + WhiteKernel(noise, noise_bounds)
+    return k
+
+
+def kernel_params(kernel) -> tuple[float, float, float]:
+    """(σ², l, σ_n²) of a fitted ``sk_kernel`` (σ_n² = 0 without a White term)."""
+    p = kernel.get_params()
+    if "k1__k1__constant_value" in p:  # (C * Matern) + White
+        return float(p["k1__k1__constant_value"]), float(p["k1__k2__length_scale"]), float(p["k2__noise_level"])
+    return float(p["k1__constant_value"]), float(p["k2__length_scale"]), 0.0
+
+
+def fit_sklearn_gp(X: np.ndarray, Y: np.ndarray, *, seed: int, n_restarts: int, alpha=1e-10, kernel=None,
+                   optimize: bool = True):
+    """Fit scikit-learn's GPR (zero prior mean, targets not normalised, so the closed form
+    ``k*ᵀ α`` reproduces its predictions exactly)."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    gp = GaussianProcessRegressor(
+        kernel=kernel if kernel is not None else sk_kernel(),
+        alpha=alpha,
+        optimizer="fmin_l_bfgs_b" if optimize else None,
+        n_restarts_optimizer=n_restarts,
+        normalize_y=False,
+        random_state=seed,
+    )
+    with warnings.catch_warnings():
+        # a hyper-parameter at its bound is reported in the model info, not as a warning
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gp.fit(X, Y)
+    return gp
+
+
+def loo_residuals(gp) -> np.ndarray:
+    """Leave-one-out residuals ``y_i - μ_{-i}`` of a fitted GP, in closed form
+    ([K⁻¹y]_i / [K⁻¹]_ii; Rasmussen & Williams eq. 5.12)."""
+    from scipy.linalg import cho_solve
+
+    L = gp.L_
+    Kinv = cho_solve((L, True), np.eye(L.shape[0]))
+    a = gp.alpha_ if gp.alpha_.ndim == 2 else gp.alpha_[:, None]
+    return a / np.diag(Kinv)[:, None]

@@ -1,0 +1,83 @@
+"""Table III reproduction: teach on Pose 0 at 8°, test on Poses 0, 1, 2 at 15°.
+
+Data come from the analytic contact model (:mod:`.contact_model`, ``--source model``) or
+from ``pipeline teach`` on the recipe's cell (``--source cell``). The methods are the
+recipe's regressor stages of this plugin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .contact_model import DEFAULT_POSES, ContactModelParams, generate
+from .dataset import Dataset, load_dataset, write_dataset
+from .methods import METHODS
+
+TRAIN = {"pose": 0, "n_points": 45, "spacing_deg": 8.0}
+TEST = {"poses": (0, 1, 2), "n_points": 24, "spacing_deg": 15.0}
+
+
+@dataclass
+class Table3Data:
+    train: Dataset
+    tests: list[Dataset]
+    poses: list[int]
+
+
+def _seed(base: int, k: int) -> int:
+    return int(np.random.SeedSequence([base, k]).generate_state(1)[0])
+
+
+def model_datasets(variant, seed: int, out_dir: Path, params: ContactModelParams | None = None) -> Table3Data:
+    """Generate and write the four datasets (CSV + sidecar) from the contact model."""
+    out_dir = Path(out_dir)
+
+    def make(pose: int, n: int, spacing: float, name: str, k: int) -> Dataset:
+        d = generate(variant, DEFAULT_POSES[pose], n_points=n, spacing_deg=spacing, seed=_seed(seed, k),
+                     params=params)
+        side = {"source": "contact_model", "variant": variant.model_dump(mode="json"), "pose": pose,
+                "pose_spec": DEFAULT_POSES[pose].model_dump(mode="json"), "spacing_deg": spacing,
+                "sensor": "analytic (Gamma SI-130-10 noise)", "tare": "ideal (no gravity load)",
+                "seed": _seed(seed, k), "contact_model": (params or ContactModelParams()).model_dump(mode="json")}
+        path = out_dir / name
+        write_dataset(path, d["wrench"], d["theta_deg"],
+                      {"pose": [pose] * n, "point": list(range(n)), "phi_deg": [f"{x:.1f}" for x in d["phi_deg"]],
+                       "contact": d["kind"]}, side)
+        return load_dataset(path)
+
+    train = make(TRAIN["pose"], TRAIN["n_points"], TRAIN["spacing_deg"], "train_pose0_8deg.csv", 0)
+    tests = [make(p, TEST["n_points"], TEST["spacing_deg"], f"test_pose{p}_15deg.csv", 10 + p) for p in TEST["poses"]]
+    return Table3Data(train, tests, list(TEST["poses"]))
+
+
+def recipe_methods(loaded) -> list[tuple[str, str]]:
+    """(stage name, method) of the recipe's regressor stages that this plugin provides."""
+    return [(st.key, st.plugin) for st in loaded.recipe.stages if st.kind == "regressor" and st.plugin in METHODS]
+
+
+def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None) -> Table3Data:
+    """Teach the four datasets on the recipe's cell, one fresh cell per pose (the robot backend
+    must take ``housing_pose: pose0|pose1|pose2``, as ``sim_ur5`` does)."""
+    import contextlib
+
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    from .cellrun import run_teach
+    from .teach import TeachParams
+
+    out_dir = Path(out_dir)
+    plan = [(TRAIN["pose"], TRAIN["n_points"], TRAIN["spacing_deg"], "train_pose0_8deg.csv")]
+    plan += [(p, TEST["n_points"], TEST["spacing_deg"], f"test_pose{p}_15deg.csv") for p in TEST["poses"]]
+    sets = []
+    for pose, n, spacing, name in plan:
+        sets_ = [f"cell.robot.params.housing_pose=pose{pose}"] + ([f"seed={seed}"] if seed is not None else [])
+        posed = load_recipe(loaded.path, get_plugins().registry, sets_)
+        with contextlib.ExitStack() as stack:
+            run_teach(posed, TeachParams(n_points=n, spacing_deg=spacing), out_dir / name, stack, mode="scripted",
+                      pose=pose, console=console)
+        sets.append(load_dataset(out_dir / name))
+    return Table3Data(sets[0], sets[1:], list(TEST["poses"]))

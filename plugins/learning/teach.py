@@ -1,0 +1,285 @@
+"""``pipeline teach``: collect taught contacts {(W'_i, θ'_i)} on a cell (Section IV-B, Fig. 6).
+
+Works only through the device interfaces (RobotBackend, ForceTorqueSensor), so the same code
+drives the simulated cell and hardware.
+
+Frames and conventions
+* Housing frame {H} from the housing pose (matcher output or ``--housing-pose``): origin at the
+  hole opening's centre O', z up.
+* The TCP is the centre of the horn's bottom face, ``tcp_to_horn_bottom_mm`` further along the
+  tool z if not; tool z points from the flange into the part. The F/T sensor's axes are the
+  tool axes turned by ``sensor_yaw_deg`` about z.
+* θ' = direction of OO' in the sensor frame (O the horn axis at its bottom face): the atan2 of
+  the sensor-frame x, y of (O' − O), degrees in [0, 360). This is eq. (1)-(2)'s direction with
+  the sign kept (eq. 2 is its unsigned magnitude).
+
+Scripted (sim, or hardware without an operator), per contact point φ_k = start + k·spacing:
+  1. move the horn over the point: axis at ρ = ``offset_mm`` from O' towards φ_k,
+     ``hover_mm`` above the top face, tilted by ``tilt_deg`` about (−sin φ, cos φ, 0) of {H}
+     (a combination of tilts about ±x and ±y) so the rim on the φ side is lowest;
+  2. tare the sensor (bias) there, out of contact;
+  3. descend along −z_H with speedL at ``approach_speed_mm_s`` until |F| ≥ ``force_threshold_n``
+     (fixed-rate initPeriod/waitPeriod loop), stop, average ``settle_samples`` samples;
+  4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
+Operator (hardware): per point the operator guides the robot in freedrive (``teachMode``) into
+point contact and confirms at a prompt; W and θ' are recorded the same way.
+Safety: a sensor status word, overload flag, non-finite value, a stream that stops advancing,
+|F| above ``force_limit_n`` or a protective stop ends the run with a protective stop.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import Field
+
+from pipeline_core.errors import InfrastructureError, SafetyStop, UserInputError
+from pipeline_core.variant import StrictModel
+
+R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool z down, in {H}
+
+
+class TeachParams(StrictModel):
+    n_points: int = Field(45, ge=1, le=720, description="contact points on the circumference")
+    spacing_deg: float = Field(8.0, gt=0, le=360, description="angle between contact points")
+    start_deg: float = Field(0.0, description="angle of the first point, from x_H")
+    offset_mm: float = Field(0.6, gt=0, le=5, description="ρ: horn axis to hole centre at the contact")
+    tilt_deg: float = Field(3.0, gt=0, le=15, description="tilt of the horn into point contact")
+    hover_mm: float = Field(3.0, gt=0, le=50, description="start height of the horn's bottom above the top face")
+    approach_speed_mm_s: float = Field(2.0, gt=0, le=20, description="descent speed")
+    max_travel_mm: float = Field(8.0, gt=0, le=50, description="descent without contact before a point is skipped")
+    force_threshold_n: float = Field(5.0, gt=0, le=100, description="|F| that ends the descent")
+    force_limit_n: float = Field(30.0, gt=0, le=300, description="|F| that triggers a protective stop")
+    settle_samples: int = Field(10, ge=1, le=1000, description="samples averaged for W once stopped")
+    stale_periods: int = Field(50, ge=1, description="periods without a new sensor sample before a stop")
+    move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
+    tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
+    sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
+
+
+@dataclass
+class TeachResult:
+    wrench: np.ndarray
+    theta_deg: np.ndarray
+    point: list[int]
+    phi_deg: list[float]
+    skipped: list[dict] = field(default_factory=list)
+    tare: list[list[float]] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def _rotvec_to_matrix(rv) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(rv, float)).as_matrix()
+
+
+def _matrix_to_rotvec(R) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _axis_rot(axis, angle_rad) -> np.ndarray:
+    return _rotvec_to_matrix(np.asarray(axis, float) * angle_rad)
+
+
+def pose_to_T_mm(pose) -> np.ndarray:
+    """UR pose [x, y, z (m), rx, ry, rz] -> 4x4 (mm)."""
+    T = np.eye(4)
+    T[:3, :3] = _rotvec_to_matrix(pose[3:6])
+    T[:3, 3] = np.asarray(pose[:3], float) * 1e3
+    return T
+
+
+def T_mm_to_pose(T) -> list[float]:
+    return [*(np.asarray(T[:3, 3], float) / 1e3).tolist(), *_matrix_to_rotvec(T[:3, :3]).tolist()]
+
+
+def teach_tcp_pose(T_base_H: np.ndarray, phi_deg: float, p: TeachParams, height_mm: float) -> list[float]:
+    """TCP pose putting the horn over contact point φ, tilted, ``height_mm`` above the top face."""
+    phi = np.deg2rad(phi_deg)
+    d = np.array([np.cos(phi), np.sin(phi), 0.0])
+    R_H_tool = _axis_rot([-np.sin(phi), np.cos(phi), 0.0], np.deg2rad(p.tilt_deg)) @ R_DOWN
+    bottom_H = p.offset_mm * d + np.array([0.0, 0.0, height_mm])
+    tcp_H = bottom_H - R_H_tool @ np.array([0.0, 0.0, p.tcp_to_horn_bottom_mm])
+    T = np.eye(4)
+    T[:3, :3] = T_base_H[:3, :3] @ R_H_tool
+    T[:3, 3] = T_base_H[:3, :3] @ tcp_H + T_base_H[:3, 3]
+    return T_mm_to_pose(T)
+
+
+def theta_prime_deg(tcp_pose, T_base_H: np.ndarray, p: TeachParams) -> float:
+    """θ' = direction of OO' (horn axis -> hole centre) in the sensor frame, degrees [0, 360)."""
+    T = pose_to_T_mm(tcp_pose)
+    O = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.0, p.tcp_to_horn_bottom_mm])
+    v_tool = T[:3, :3].T @ (T_base_H[:3, 3] - O)
+    v_s = _axis_rot([0, 0, 1], -np.deg2rad(p.sensor_yaw_deg)) @ v_tool
+    return float(np.rad2deg(np.arctan2(v_s[1], v_s[0])) % 360.0)
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+class _Watch:
+    """Sensor checks shared by every loop: status, overload, NaN, stale stream, force limit."""
+
+    def __init__(self, robot, sensor, p: TeachParams):
+        self.robot, self.sensor, self.p = robot, sensor, p
+        self.last_seq: int | None = None
+        self.same = 0
+
+    def stop(self, rule: str, detail: str):
+        try:
+            self.robot.stopL(10.0)
+        finally:
+            self.robot.triggerProtectiveStop()
+        raise SafetyStop({"rule": rule, "phase": "teach", "detail": detail})
+
+    def read(self) -> np.ndarray:
+        try:
+            s = self.sensor.read()
+        except InfrastructureError:
+            self.robot.triggerProtectiveStop()
+            raise
+        w = np.asarray(s.wrench, dtype=float)
+        if s.status != 0 or s.overload:
+            self.stop("ft_status", f"sensor status {s.status:#x}, overload {s.overload}")
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            self.stop("ft_nonfinite", f"sensor sample {s.seq} is not a finite 6-vector: {w}")
+        if self.last_seq is not None and s.seq == self.last_seq:
+            self.same += 1
+            if self.same >= self.p.stale_periods:
+                self.stop("ft_stale", f"no new sensor sample for {self.same} control periods (seq {s.seq})")
+        else:
+            self.same = 0
+        self.last_seq = s.seq
+        if np.linalg.norm(w[:3]) > self.p.force_limit_n:
+            self.stop("force_limit", f"|F| = {np.linalg.norm(w[:3]):.1f} N > force_limit_n {self.p.force_limit_n}")
+        if self.robot.isProtectiveStopped():
+            raise SafetyStop({"rule": "robot_protective_stop", "phase": "teach", "detail": "robot reports a stop"})
+        return w
+
+    def hold(self, n: int) -> np.ndarray:
+        """Average ``n`` samples while the robot stands still (one per control period)."""
+        acc = []
+        for _ in range(n):
+            t = self.robot.initPeriod()
+            acc.append(self.read())
+            self.robot.waitPeriod(t)
+        return np.mean(acc, axis=0)
+
+
+def _descend(robot, watch: _Watch, T_base_H: np.ndarray, p: TeachParams) -> bool:
+    """speedL along −z_H until |F| ≥ threshold; False if ``max_travel_mm`` passes first."""
+    v = -T_base_H[:3, 2] * p.approach_speed_mm_s / 1e3
+    xd = [*v.tolist(), 0.0, 0.0, 0.0]
+    dt = float(getattr(robot, "control_period_s", 0.002))
+    n_max = int(np.ceil(p.max_travel_mm / p.approach_speed_mm_s / dt))
+    for _ in range(n_max):
+        t = robot.initPeriod()
+        robot.speedL(xd, 0.5, 0.0)
+        w = watch.read()
+        robot.waitPeriod(t)
+        if np.linalg.norm(w[:3]) >= p.force_threshold_n:
+            robot.stopL(10.0)
+            return True
+    robot.stopL(10.0)
+    return False
+
+
+def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "scripted",
+          prompt: Callable[[str], str] | None = None, progress: Callable[[int, int], None] | None = None) -> TeachResult:
+    """Collect the taught contacts. ``mode`` is ``scripted`` or ``operator`` (``prompt`` asks)."""
+    if mode not in ("scripted", "operator"):
+        raise UserInputError(f"--mode must be scripted or operator, got {mode!r}")
+    watch = _Watch(robot, sensor, p)
+    W, th, pts, phis, skipped, tares = [], [], [], [], [], []
+    if mode == "operator":
+        _operator_start(robot, sensor, watch, prompt, tares)
+    for k in range(p.n_points):
+        phi = (p.start_deg + k * p.spacing_deg) % 360.0
+        if mode == "scripted":
+            hover = teach_tcp_pose(T_base_H, phi, p, p.hover_mm)
+            robot.moveL(hover, p.move_speed_m_s, 0.5)
+            sensor.bias()
+            watch.hold(3)  # let the tare take and the stream advance
+            tares.append(T_mm_to_pose(pose_to_T_mm(robot.getActualTCPPose())))
+            if not _descend(robot, watch, T_base_H, p):
+                skipped.append({"point": k, "phi_deg": phi, "reason": f"no contact within {p.max_travel_mm} mm"})
+                robot.moveL(hover, p.move_speed_m_s, 0.5)
+                _tick(progress, k, p.n_points)
+                continue
+            w = watch.hold(p.settle_samples)
+            theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
+            robot.moveL(hover, p.move_speed_m_s, 0.5)
+        else:
+            answer = (prompt or input)(
+                f"point {k + 1}/{p.n_points} at φ = {phi:.1f}°: guide the horn (freedrive) over the rim there, tilt it "
+                f"about ±x/±y into point contact until about {p.force_threshold_n:g} N, hold it, then press Enter "
+                "(s = skip, q = finish) ").strip().lower()
+            if answer == "q":
+                break
+            if answer == "s":
+                skipped.append({"point": k, "phi_deg": phi, "reason": "skipped by the operator"})
+                _tick(progress, k, p.n_points)
+                continue
+            w = watch.hold(p.settle_samples)
+            theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
+        W.append(w)
+        th.append(theta)
+        pts.append(k)
+        phis.append(phi)
+        _tick(progress, k, p.n_points)
+    if mode == "operator":
+        _operator_end(robot)
+    if not W:
+        raise UserInputError("teach recorded no contact: every point was skipped")
+    return TeachResult(np.array(W), np.array(th), pts, phis, skipped, tares)
+
+
+def _tick(progress, k, n):
+    if progress is not None:
+        progress(k + 1, n)
+
+
+def _operator_start(robot, sensor, watch, prompt, tares):
+    (prompt or input)("hold the gripped horn clear of every contact, then press Enter to tare the sensor ")
+    sensor.bias()
+    watch.hold(3)
+    tares.append(robot.getActualTCPPose())
+    try:
+        robot.teachMode()
+    except NotImplementedError:
+        (prompt or input)("this robot backend has no teachMode(): switch on freedrive at the pendant, then press Enter ")
+
+
+def _operator_end(robot):
+    try:
+        robot.endTeachMode()
+    except NotImplementedError:
+        pass
+
+
+def sidecar(result: TeachResult, p: TeachParams, variant, pose: int | None, mode: str, cell: dict,
+            T_base_H: np.ndarray) -> dict:
+    return {
+        "source": "teach",
+        "mode": mode,
+        "variant": variant.model_dump(mode="json"),
+        "pose": pose,
+        "sensor": cell.get("ft_sensor"),
+        "robot": cell.get("robot"),
+        "tare": {"how": "sensor.bias() out of contact before each point" if mode == "scripted"
+                 else "sensor.bias() once, horn held clear", "tcp_poses": result.tare},
+        "spacing_deg": p.spacing_deg,
+        "params": p.model_dump(mode="json"),
+        "T_base_H_mm": np.asarray(T_base_H).tolist(),
+        "skipped": result.skipped,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
