@@ -20,3 +20,19 @@ def pipeline_register_backends(register):
                      description="simulated ATI Gamma SI-130-10 at the flange (needs robot sim_ur5)")
     register.backend("line_scanner", "sim_laser", factory=backends.make_line_scanner, params=SimLaserParams,
                      description="simulated C5-2040CS23-100 laser line scanner on a ball-screw axis")
+
+
+@hookimpl
+def pipeline_register_stages(register):
+    from .stage import LineScanParams, make_line_scan
+
+    register.stage("scanner", "line_scan", factory=make_line_scan, params=LineScanParams,
+                   needs_backends=("line_scanner",), produces=("scan", "job"),
+                   description="PLC handshake (if configured), then one pass of the line scanner")
+
+
+@hookimpl
+def pipeline_register_commands(cli):
+    from .commands import scan_command
+
+    cli.add_command(scan_command)

@@ -63,8 +63,8 @@ class SimUR5Params(StrictModel):
         description="error of the believed T_base_scanner: dx, dy, dz (mm), rx, ry, rz (deg) in {C}")
     # --- arm
     q_home_rad: tuple[float, ...] = Field(
-        (2.8966, -1.5756, 2.0771, -2.0722, -1.5708, -1.8158),
-        description="initial joint positions (rad): tool down, TCP 150 mm above the brace")
+        (2.8244, -1.9303, 2.0875, -1.7279, -1.5708, -1.8879),
+        description="initial joint positions (rad): tool down, TCP at (350, 0, 250) mm, clear of the scanner")
     joint_limits_rad: tuple[tuple[float, float], ...] = Field(
         ((-TWO_PI, TWO_PI), (-TWO_PI, TWO_PI), (-math.pi, math.pi), (-TWO_PI, TWO_PI), (-TWO_PI, TWO_PI),
          (-TWO_PI, TWO_PI)), description="lower/upper limit per joint (rad); the elbow is limited to +-pi")

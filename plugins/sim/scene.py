@@ -82,6 +82,11 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout) -> str:
     ET.SubElement(world, "camera", name="overview", pos="1.25 -0.9 0.75", xyaxes="0.6 0.8 0 -0.3 0.23 0.93")
 
     # --- UR5 from DH: body i sits in frame i-1, turns about its z, child at (a_i, 0, d_i) rotated alpha_i
+    ET.SubElement(world, "geom", name="pedestal", type="cylinder", size="0.07 0.2", pos="0 0 -0.2",
+                  rgba="0.35 0.35 0.4 1")
+    bo = np.array(p.brace_origin_mm) * MM
+    ET.SubElement(world, "geom", name="conveyor", type="box", size=_f([0.08, 0.4, (bo[2] + 0.4 - 0.01) / 2]),
+                  pos=_f([bo[0], bo[1], (bo[2] - 0.01 - 0.4) / 2]), rgba="0.25 0.27 0.3 1")
     parent = ET.SubElement(world, "body", name="ur5_base")
     ET.SubElement(parent, "geom", type="cylinder", size="0.045 0.04", pos="0 0 0.04", rgba="0.6 0.6 0.65 1")
     pos, quat = np.zeros(3), np.array([1.0, 0, 0, 0])
