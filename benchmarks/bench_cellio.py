@@ -1,0 +1,150 @@
+"""Cell I/O soak: >= 10,000 Modbus handshakes on loopback against the simulated PLCs and robot
+registers, with round-trip latency percentiles beside a bare pymodbus read measured on the same
+servers in the same process; dead-peer detection against pymodbus defaults; Net F/T stream.
+
+    OMP_NUM_THREADS=1 python -m benchmarks.bench_cellio [--quick] [--handshakes N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import time
+
+import numpy as np
+
+from benchmarks.common import Figure, print_table
+
+POSES = {"left_housing": [412.3, -118.0, 31.2, 0.012, 3.1, -2.718], "horn": [250.0, 200.0, 80.0, 0.0, 3.1416, 0.0]}
+
+
+def _pct(xs, q):
+    return float(np.percentile(np.asarray(xs) * 1000.0, q))
+
+
+def soak(handshakes: int) -> tuple[dict[str, list[float]], list[float], int, float]:
+    """Run full cycles (4 handshakes each); returns latencies per handshake, bare reads, errors, wall."""
+    from pymodbus.client import ModbusTcpClient
+
+    from earphone_plugins.cellio.backends import SimPlcLink
+    from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
+    from pipeline_core.errors import PipelineError
+
+    params = SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0, brace_interval_s=0.0, scan_travel_s=0.0))
+    link = SimPlcLink(params)
+    errors = 0
+    try:
+        # baseline: one bare read of the same 13 control words, same server, same process
+        lo, n = params.register_map.block_pdu("master")
+        bare_client = ModbusTcpClient("127.0.0.1", port=link.cell.ports["master"], timeout=0.5, retries=0)
+        bare_client.connect()
+        bare = []
+        for _ in range(max(1000, handshakes // 4)):
+            t0 = time.perf_counter()
+            rr = bare_client.read_holding_registers(lo, count=n, device_id=1)
+            bare.append(time.perf_counter() - t0)
+            errors += rr.isError()
+        bare_client.close()
+        t_start = time.perf_counter()
+        cycles = (handshakes + 3) // 4
+        for _ in range(cycles):
+            try:
+                job = link.wait_for_brace(2.0)
+                link.run_scan_axis(job, 2.0)
+                link.send_poses(job, POSES, 2.0)
+                link.report_result(job, True, 0)
+            except PipelineError as exc:
+                errors += 1
+                print(f"soak error: {exc}")
+                break
+        wall = time.perf_counter() - t_start
+        results = link.cell.peers["master"].results
+        if len(results) != cycles or any(not r["success"] for r in results):
+            errors += 1
+        return link.latencies_s, bare, errors, wall
+    finally:
+        link.close()
+
+
+def dead_peer_s(timeout_s: float, retries: int) -> float:
+    """Time until a client notices a peer that accepts the connection and never answers."""
+    from pymodbus.client import ModbusTcpClient
+
+    from earphone_plugins.cellio.peer import quiet_pymodbus
+
+    quiet_pymodbus()
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    client = ModbusTcpClient("127.0.0.1", port=srv.getsockname()[1], timeout=timeout_s, retries=retries)
+    try:
+        client.connect()
+        t0 = time.perf_counter()
+        try:
+            client.read_holding_registers(0, count=1, device_id=1)
+        except Exception:  # noqa: BLE001 - the timeout is what is measured
+            pass
+        return time.perf_counter() - t0
+    finally:
+        client.close()
+        srv.close()
+
+
+def netft_stream(seconds: float, rate_hz: float = 1000.0) -> tuple[float, int, int]:
+    from earphone_plugins.cellio.netft import NetFtSensor
+    from earphone_plugins.cellio.netft_emulator import RdtEmulator
+    from earphone_plugins.cellio.params import NetFtParams
+
+    emu = RdtEmulator(rate_hz=rate_hz)
+    try:
+        s = NetFtSensor(NetFtParams(host=emu.host, port=emu.port, config_url=emu.config_url))
+        r0, t0 = s.received, time.perf_counter()
+        sent0 = emu.sent
+        time.sleep(seconds)
+        got, sent = s.received - r0, emu.sent - sent0
+        wall = time.perf_counter() - t0
+        s.close()
+        return got / wall, got, sent
+    finally:
+        emu.close()
+
+
+def collect(quick: bool = False, handshakes: int | None = None) -> list[Figure]:
+    from earphone_plugins.cellio.params import LinkTiming
+
+    n = handshakes or (1000 if quick else 10_000)
+    lat, bare, errors, wall = soak(n)
+    done = sum(len(v) for v in lat.values())
+    figs = [Figure("cellio", f"handshakes completed (of {n})", done, "", "requested", n, better="higher",
+                   target=">= 10,000 in the full run"),
+            Figure("cellio", "soak errors", errors, "", "", None, target="0"),
+            Figure("cellio", "handshake rate", done / wall, "1/s", "bare reads/s", 1.0 / float(np.mean(bare)),
+                   better="higher")]
+    for q in (50, 95, 99):
+        figs.append(Figure("cellio", f"bare pymodbus read p{q}", _pct(bare, q), "ms", "", None))
+    for name, xs in lat.items():
+        for q in (50, 95, 99, 100):
+            figs.append(Figure("cellio", f"{name} handshake p{q if q < 100 else 'max'}", _pct(xs, q), "ms",
+                               f"bare read p{min(q, 99)}", _pct(bare, min(q, 99)),
+                               target="" if name != "scan" else "travel 0 s"))
+    t = LinkTiming()
+    ours = dead_peer_s(t.timeout_s, t.retries)
+    default = dead_peer_s(3.0, 3) if not quick else None
+    figs.append(Figure("cellio", "dead peer detected after", ours, "s", "pymodbus defaults (3 s, 3 retries)",
+                       default, target="< 0.5 s"))
+    rate, got, sent = netft_stream(0.5 if quick else 2.0)
+    figs.append(Figure("cellio", "Net F/T records received / s (1 kHz emulator)", rate, "1/s", "records sent / s",
+                       rate * sent / max(got, 1), better="higher"))
+    return figs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_cellio")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--handshakes", type=int, default=None)
+    a = ap.parse_args()
+    print_table(collect(a.quick, a.handshakes), "cellio benchmark")
+
+
+if __name__ == "__main__":
+    main()
