@@ -33,10 +33,10 @@ def test_admittance_follows_force_error():
     axes = np.array([1, 0, 0, 0, 0, 0], bool)
     for _ in range(2000):
         v = adm.step(np.array([4.0, 9, 9, 9, 9, 9]), axes)
-    assert v[0] == pytest.approx(4.0 / 800.0, rel=1e-6)  # steady state ẋ = F / D
+    assert v[0] == pytest.approx(4.0 / AdmittanceGains().damping[0], rel=1e-6)  # steady state ẋ = F / D
     assert np.all(v[1:] == 0)  # axes outside the selection never move
     adm = Admittance(AdmittanceGains(stiffness=(2000.0, 0, 0, 0, 0, 0), max_speed_mm_s=1000), dt)
-    for _ in range(5000):
+    for _ in range(15000):  # 30 s: twenty time constants D/K
         adm.step(np.array([4.0, 0, 0, 0, 0, 0]), axes)
     assert adm.x[0] == pytest.approx(4.0 / 2000.0, rel=1e-3)  # spring equilibrium x = F / K
 

@@ -131,7 +131,7 @@ class SixPhaseExecutor:
             u = ph.rotate_theta(theta)
             ph.tilt(u)
             meta["phase_IV"] = ph.slide(u)
-            meta["phase_V"] = ph.align(R_place)
+            meta["phase_V"] = ph.align(R_place, u)
         seat = ph.insert(c, hole_depth)
         ctx.state.cycle_end_s = seat["t_seated_s"]
         # success check: depth, axes, peak force

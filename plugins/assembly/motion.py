@@ -144,7 +144,7 @@ class ControlLoop:
         self.trace.add(self.phase, s)
         self.last = s
         v = np.asarray(command(s), float)
-        self.robot.speedL(v.tolist(), 2.0 * max(self.p.free_accel_mm_s2 / 1000.0, 1.0), self.dt)
+        self.robot.speedL(v.tolist(), self.p.speedl_accel, 0.0)
         self.robot.waitPeriod(t0)
         return s
 
@@ -159,38 +159,18 @@ class ControlLoop:
                 stop_if: Callable[[Sample], bool] | None = None) -> Sample:
         """Straight-line move (trapezoidal speed, rotation interpolated) with feedback on the error."""
         accel = (accel_mm_s2 or self.p.free_accel_mm_s2) / 1000.0
-        vmax = speed_mm_s / 1000.0
         start = self.robot.getActualTCPPose()
         p0, p1 = np.asarray(start[:3]), np.asarray(target_pose[:3], float)
         R0, R1 = pose_R(start), pose_R(target_pose)
         dR = (R1 * R0.inv()).as_rotvec()
         L = float(np.linalg.norm(p1 - p0))
         ang = float(np.linalg.norm(dR))
-        # duration from the translation profile, or the rotation at 180 deg/s, whichever is longer
-        if L > 0:
-            t_acc = min(vmax / accel, np.sqrt(L / accel))
-            v_peak = accel * t_acc
-            T_lin = 2 * t_acc + max(0.0, (L - accel * t_acc**2) / max(v_peak, 1e-9))
-        else:
-            t_acc, v_peak, T_lin = 0.0, 0.0, 0.0
-        T = max(T_lin, ang / np.deg2rad(180.0), self.dt)
-        kp = 0.5 / self.dt * 0.2  # 50 /s at 500 Hz
-
-        def s_of(t):  # path fraction and its rate along the trapezoid (or linear in time for rotation only)
-            if L <= 0:
-                return min(t / T, 1.0), (1.0 / T if t < T else 0.0)
-            scale = T_lin / T
-            tt = t * scale
-            if tt < t_acc:
-                d, v = 0.5 * accel * tt**2, accel * tt
-            elif tt < T_lin - t_acc:
-                d, v = 0.5 * accel * t_acc**2 + v_peak * (tt - t_acc), v_peak
-            elif tt < T_lin:
-                r = T_lin - tt
-                d, v = L - 0.5 * accel * r**2, accel * r
-            else:
-                d, v = L, 0.0
-            return d / L, v / L * scale
+        T_lin, s_lin = trapezoid(L, speed_mm_s / 1000.0, accel)
+        T_rot, s_rot = trapezoid(ang, np.deg2rad(self.p.free_rot_speed_deg_s), np.deg2rad(self.p.free_rot_accel_deg_s2))
+        T, s_of = (T_lin, s_lin) if T_lin >= T_rot else (T_rot, s_rot)
+        T = max(T, self.dt)
+        kp = 20.0  # 1/s: feedback on the tracking error, on top of the feed-forward
+        v_fb_max, w_fb_max = 0.02, 0.3
 
         t = 0.0
         n_max = int(np.ceil((T + timeout_s) / self.dt))
@@ -204,8 +184,9 @@ class ControlLoop:
                     return np.zeros(6)
                 p = np.asarray(s.pose[:3])
                 e_rot = (R_ref * pose_R(s.pose).inv()).as_rotvec()
-                return np.concatenate([fd * (p1 - p0) + kp * (p_ref - p), fd * dR + kp * e_rot])
-
+                fb_v = _clip_norm(kp * (p_ref - p), v_fb_max)
+                fb_w = _clip_norm(kp * e_rot, w_fb_max)
+                return np.concatenate([fd * (p1 - p0) + fb_v, fd * dR + fb_w])
             s = self.cycle(cmd)
             if stop_if is not None and stop_if(s):
                 return s
@@ -217,3 +198,34 @@ class ControlLoop:
                     return s
         raise TimeoutError(f"move to {np.round(np.asarray(target_pose[:3]) * 1000, 3).tolist()} mm did not "
                            f"converge within {timeout_s} s after its {T:.3f} s profile")
+
+
+def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v if n <= vmax else v * (vmax / n)
+
+
+def trapezoid(dist: float, vmax: float, amax: float):
+    """Rest-to-rest profile of length ``dist``: (duration, f(t) -> (fraction, fraction rate))."""
+    if dist <= 1e-12:
+        return 0.0, lambda t: (1.0, 0.0)
+    ta = min(vmax / amax, np.sqrt(dist / amax))
+    vp = amax * ta
+    tc = max(0.0, (dist - amax * ta * ta) / vp)
+    T = 2 * ta + tc
+
+    def f(t: float):
+        if t <= 0:
+            return 0.0, 0.0
+        if t < ta:
+            d, v = 0.5 * amax * t * t, amax * t
+        elif t < ta + tc:
+            d, v = 0.5 * amax * ta * ta + vp * (t - ta), vp
+        elif t < T:
+            r = T - t
+            d, v = dist - 0.5 * amax * r * r, amax * r
+        else:
+            d, v = dist, 0.0
+        return d / dist, v / dist
+
+    return T, f

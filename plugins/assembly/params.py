@@ -14,9 +14,9 @@ Vec6 = tuple[float, float, float, float, float, float]
 class AdmittanceGains(StrictModel):
     """Diagonal M·ẍ + D·ẋ + K·x = W − W_d per Cartesian axis (base frame at the TCP)."""
 
-    mass: Vec6 = Field((2.0, 2.0, 2.0, 0.02, 0.02, 0.02),
+    mass: Vec6 = Field((1.0, 1.0, 1.0, 0.01, 0.01, 0.01),
                        description="virtual mass per axis (kg for x y z, kg·m² for rx ry rz)")
-    damping: Vec6 = Field((800.0, 800.0, 800.0, 4.0, 4.0, 4.0),
+    damping: Vec6 = Field((3000.0, 3000.0, 3000.0, 10.0, 10.0, 10.0),
                           description="virtual damping per axis (N·s/m, N·m·s/rad)")
     stiffness: Vec6 = Field((0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                             description="virtual stiffness per axis (N/m, N·m/rad); 0 = pure force following")
@@ -31,6 +31,10 @@ class SixPhaseParams(StrictModel):
     approach_clearance_mm: float = Field(15.0, gt=0, le=200, description="height above parts for free moves")
     free_speed_mm_s: float = Field(400.0, gt=0, le=1000, description="TCP speed of free-space moves")
     free_accel_mm_s2: float = Field(4000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
+    free_rot_speed_deg_s: float = Field(150.0, gt=0, le=180, description="tool rotation speed of free moves")
+    free_rot_accel_deg_s2: float = Field(1000.0, gt=0, le=10000, description="tool rotation acceleration of free moves")
+    speedl_accel: float = Field(25.0, gt=0, le=100, description="acceleration limit passed with each speedL "
+                                "(m/s², the robot's own limit on the commanded velocity change)")
     grasp_speed_mm_s: float = Field(100.0, gt=0, le=500, description="last approach to the grasp / the housing")
     gripper_output: int = Field(0, ge=0, le=7, description="standard digital output wired to the gripper")
     gripper_close_s: float = Field(0.05, ge=0, le=2, description="wait after closing/opening the gripper")
@@ -48,9 +52,11 @@ class SixPhaseParams(StrictModel):
         1, description="+1 if the sensor reports the wrench applied ON the tool, -1 if the one exerted BY it")
     tare_settle_s: float = Field(0.02, ge=0, le=1, description="wait before taring in free space")
     # --- phase I
-    approach_height_mm: float = Field(2.0, gt=0, le=50, description="start of the vertical approach above the top face")
-    approach_speed_mm_s: float = Field(20.0, gt=0, le=100, description="phase I descent speed")
+    approach_height_mm: float = Field(1.0, gt=0, le=50, description="start of the vertical approach above the top face")
+    approach_speed_mm_s: float = Field(5.0, gt=0, le=100, description="phase I descent speed")
     contact_force_n: float = Field(3.0, gt=0, le=50, description="phase I contact threshold on the axial force")
+    contact_settle_s: float = Field(0.02, ge=0.002, le=1, description="hold after contact; the wrench is averaged "
+                                    "over its second half")
     seat_tol_mm: float = Field(0.3, gt=0, le=5, description="tolerance on the seated depth")
     cop_tol_mm: float = Field(1.0, gt=0, le=10, description="centre-of-pressure offset above which the contact "
                               "is not the one of a proper insertion (position error)")
@@ -65,7 +71,7 @@ class SixPhaseParams(StrictModel):
     probe_average_s: float = Field(0.01, ge=0.002, le=1, description="averaging window of each probe wrench")
     theta_std_max_deg: float = Field(10.0, gt=0, le=180, description="max predictive std accepted for θ")
     theta_spread_max_deg: float = Field(
-        25.0, gt=0, le=180, description="max disagreement of the predicted θ with the contact's centre of pressure")
+        60.0, gt=0, le=180, description="max disagreement of the predicted θ with the contact's centre of pressure")
     max_reprobes: int = Field(1, ge=0, le=5, description="re-probes before an uncertain θ fails the phase")
     theta_offset_deg: float = Field(0.0, description="added to the predicted θ (regressor convention)")
     # --- phases III-V
@@ -77,6 +83,9 @@ class SixPhaseParams(StrictModel):
     rotate_speed_deg_s: float = Field(180.0, gt=0, le=360, description="phase II rotation speed about z")
     delta_deg: float = Field(6.0, gt=0, le=30, description="phase III tilt δ about the horn's y axis")
     tilt_speed_deg_s: float = Field(120.0, gt=0, le=1000, description="tilt/untilt speed (phases III and V)")
+    align_speed_deg_s: float = Field(40.0, gt=0, le=500, description="phase V untilt speed")
+    seek_speed_mm_s: float = Field(4.0, ge=0, le=50, description="speed towards the contact while a force-"
+                                   "controlled axis is under half its desired force")
     press_force_n: float = Field(2.0, gt=0, le=50, description="axial force held while sliding (phase IV)")
     slide_speed_mm_s: float = Field(10.0, gt=0, le=100, description="phase IV slide speed towards the hole axis")
     wall_force_n: float = Field(2.0, gt=0, le=50, description="phase IV exit: force from the inside face")
@@ -84,6 +93,9 @@ class SixPhaseParams(StrictModel):
     align_tol_deg: float = Field(0.5, gt=0, le=10, description="phase V exit / success: horn to housing axis error")
     # --- phase VI
     insert_speed_mm_s: float = Field(15.0, gt=0, le=100, description="phase VI push speed along -z")
+    seat_zone_mm: float = Field(0.6, ge=0, le=10, description="last part of the stroke (above the expected seat) "
+                                "taken at seat_speed_mm_s")
+    seat_speed_mm_s: float = Field(3.0, gt=0, le=50, description="phase VI speed in the seat zone")
     insert_force_n: float = Field(8.0, gt=0, le=100, description="phase VI exit: axial force at the seat")
     peak_force_limit_n: float = Field(40.0, gt=0, le=400, description="success check: peak |F| of the cycle")
     retract_mm: float = Field(10.0, ge=0, le=200, description="lift after releasing the horn")

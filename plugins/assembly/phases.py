@@ -78,12 +78,26 @@ class Phases:
     def _max_cycles(self, timeout_s: float | None = None) -> int:
         return int(np.ceil((timeout_s or self.p.phase_timeout_s) / self.loop.dt))
 
-    def _force_mode(self, v_nominal: np.ndarray, w_desired: np.ndarray, axes: np.ndarray):
-        """A command: nominal velocity plus admittance on ``axes`` driven by W − W_d."""
+    def _force_mode(self, v_nominal: np.ndarray, w_desired: np.ndarray, axes: np.ndarray,
+                    pivot_m: np.ndarray | None = None):
+        """A command: nominal velocity plus admittance on ``axes`` driven by W − W_d.
+
+        On a force-controlled axis whose desired force is not reached by half, the command also seeks
+        the contact at ``seek_speed_mm_s`` (a stiff part makes a damping that is stable in contact far
+        too slow in free space). With ``pivot_m`` the rotation turns about that point, not the TCP.
+        """
         adm = self.loop.adm
+        seek = self.p.seek_speed_mm_s / 1000.0
+        w_desired = np.asarray(w_desired, float)
 
         def cmd(s: Sample) -> np.ndarray:
-            return v_nominal + adm.step(s.w_base - w_desired, axes)
+            v = v_nominal + adm.step(s.w_base - w_desired, axes)
+            for i in range(3):
+                if axes[i] and w_desired[i] != 0.0 and s.w_base[i] * np.sign(w_desired[i]) < 0.5 * abs(w_desired[i]):
+                    v[i] -= np.sign(w_desired[i]) * seek
+            if pivot_m is not None:
+                v[:3] = v[:3] + np.cross(v_nominal[3:], np.asarray(s.pose[:3]) - pivot_m)
+            return v
 
         return cmd
 
@@ -102,7 +116,8 @@ class Phases:
         cmd = self._force_mode(v, np.zeros(6), XY)
         z_floor = c_m[2] - (hole_depth_mm + p.seat_tol_mm + 1.0) / 1000.0
         s = None
-        for _ in range(self._max_cycles(p.phase_timeout_s + p.approach_height_mm / p.approach_speed_mm_s)):
+        travel_mm = p.approach_height_mm + hole_depth_mm + p.seat_tol_mm + 1.0
+        for _ in range(self._max_cycles(p.phase_timeout_s + travel_mm / p.approach_speed_mm_s)):
             s = self.loop.cycle(cmd)
             if axial_force_n(s) >= p.contact_force_n:
                 break
@@ -111,14 +126,18 @@ class Phases:
                                  "matched top face: housing missing or misplaced")
         else:
             raise PhaseError("I", f"no contact within {p.phase_timeout_s} s")
-        s = self.loop.hold(0.004)
+        n = max(2, int(round(p.contact_settle_s / self.loop.dt)))
+        hold = [self.loop.cycle(cmd_hold) for cmd_hold in [self._force_mode(np.zeros(6), np.zeros(6), XY)] * n]
+        s = hold[-1]
+        w_mean = np.mean([h.w_base for h in hold[n // 2:]], axis=0)
+        s_mean = Sample(s.t_s, s.pose, w_mean, s.w_sensor)
         depth_mm = float((c_m[2] - s.pose[2]) * 1000.0)
-        cop = cop_offset_mm(s)
+        cop = cop_offset_mm(s_mean)
         in_hole = depth_mm >= hole_depth_mm - p.seat_tol_mm and float(np.linalg.norm(cop)) <= p.cop_tol_mm
         info = {"contact_depth_mm": depth_mm, "cop_offset_mm": cop.tolist(), "position_error": not in_hole,
-                "contact_force_n": axial_force_n(s)}
+                "contact_force_n": axial_force_n(s_mean)}
         self._end(log, **info)
-        return {**info, "z_contact_m": float(s.pose[2]), "wrench": s.w_base.copy()}
+        return {**info, "z_contact_m": float(s.pose[2]), "wrench": w_mean}
 
     # ---------------------------------------------------------------- phase II
     def probe(self, phi_deg: float, tilt_deg: float) -> np.ndarray:
@@ -188,18 +207,34 @@ class Phases:
                          f"± {last['std_deg']:.1f}° (max {p.theta_std_max_deg}°), contact says "
                          f"{theta_cop:.1f}° (max disagreement {p.theta_spread_max_deg}°)")
 
-    def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0) -> None:
-        """Rotate about the TCP to ``R_target`` (optionally lifting), with admittance on ``axes``."""
+    def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0,
+                  tol_deg: float = 0.05, settle_s: float = 0.1, pivot_m: np.ndarray | None = None) -> float:
+        """Rotate about the TCP to ``R_target`` (optionally lifting), with admittance on ``axes``; then
+        correct the remaining error until it is under ``tol_deg`` or ``settle_s`` ran out. Returns the error."""
         loop = self.loop
         pose = loop.robot.getActualTCPPose()
         dR = (R_target * pose_R(pose).inv()).as_rotvec()
         ang = float(np.linalg.norm(dR))
         n = max(1, int(np.ceil(max(ang / np.deg2rad(speed_deg_s), lift_mm / 1000.0 / 0.02) / loop.dt)))
         v = np.concatenate([[0, 0, lift_mm / 1000.0 / (n * loop.dt)], dR / (n * loop.dt)])
-        cmd = self._force_mode(v, np.zeros(6) if w_d is None else w_d, np.zeros(6, bool) if axes is None else axes)
+        w_d = np.zeros(6) if w_d is None else w_d
+        axes = np.zeros(6, bool) if axes is None else axes
+        cmd = self._force_mode(v, w_d, axes, pivot_m)
         for _ in range(n):
             loop.cycle(cmd)
-        loop.hold(0.002)
+        adm = loop.adm
+
+        def correct(s: Sample) -> np.ndarray:
+            e = (R_target * pose_R(s.pose).inv()).as_rotvec()
+            return np.concatenate([np.zeros(3), 25.0 * e]) + adm.step(s.w_base - w_d, axes)
+
+        err = 180.0
+        for _ in range(max(1, int(round(settle_s / loop.dt)))):
+            s = loop.cycle(correct)
+            err = float(np.rad2deg(np.linalg.norm((R_target * pose_R(s.pose).inv()).as_rotvec())))
+            if err <= tol_deg:
+                break
+        return err
 
     def rotate_theta(self, theta_deg: float) -> np.ndarray:
         """(II, motion) lift ``hover_mm`` and rotate θ about the horn axis so its x axis is parallel to OO'.
@@ -249,12 +284,16 @@ class Phases:
         raise PhaseError("IV", f"no inside face within {timeout:.2f} s")
 
     # ---------------------------------------------------------------- phase V
-    def align(self, R_axis: Rotation) -> dict:
-        """(V) make the horn axis parallel to the housing axis (untilt, undo θ), compliant in x, y, z."""
+    def align(self, R_axis: Rotation, u: np.ndarray) -> dict:
+        """(V) make the horn axis parallel to the housing axis (untilt, undo θ), compliant in x, y, z,
+        turning about the horn's leading rim point (inside the hole) so the trailing side swings in."""
         p = self.p
         log = self._begin("V")
         w_d = np.array([0, 0, p.press_force_n, 0, 0, 0])
-        self.rotate_to(R_axis, p.tilt_speed_deg_s, w_d=w_d, axes=XYZ)
+        pose = self.loop.robot.getActualTCPPose()
+        r_m = self.ctx.variant.horn.diameter_mm / 2000.0
+        pivot = np.asarray(pose[:3]) + pose_R(pose).apply(pose_R(pose).inv().apply(u) * r_m)
+        self.rotate_to(R_axis, p.align_speed_deg_s, w_d=w_d, axes=XYZ, pivot_m=pivot)
         R = pose_R(self.loop.robot.getActualTCPPose())
         err = float(np.rad2deg(np.arccos(np.clip(R.apply([0, 0, 1.0]) @ R_axis.apply([0, 0, 1.0]), -1, 1))))
         if err > p.align_tol_deg:
@@ -267,12 +306,15 @@ class Phases:
         """(VI) push along -z, compliant in x, y, until the axial force passes ``insert_force_n``."""
         p = self.p
         log = self._begin("VI")
-        v = np.array([0, 0, -p.insert_speed_mm_s / 1000.0, 0, 0, 0])
-        cmd = self._force_mode(v, np.zeros(6), XY)
-        timeout = p.phase_timeout_s + (hole_depth_mm + p.seat_tol_mm) / p.insert_speed_mm_s
+        fast = self._force_mode(np.array([0, 0, -p.insert_speed_mm_s / 1000.0, 0, 0, 0]), np.zeros(6), XY)
+        slow = self._force_mode(np.array([0, 0, -p.seat_speed_mm_s / 1000.0, 0, 0, 0]), np.zeros(6), XY)
+        timeout = p.phase_timeout_s + (hole_depth_mm + p.seat_tol_mm) / p.insert_speed_mm_s \
+            + p.seat_zone_mm / p.seat_speed_mm_s
+        z_slow = c_m[2] - (hole_depth_mm - p.seat_zone_mm) / 1000.0
         z_floor = c_m[2] - (hole_depth_mm + p.seat_tol_mm + 1.0) / 1000.0
+        s = self.loop.last
         for _ in range(self._max_cycles(timeout)):
-            s = self.loop.cycle(cmd)
+            s = self.loop.cycle(fast if s is None or s.pose[2] > z_slow else slow)
             if axial_force_n(s) >= p.insert_force_n:
                 break
             if s.pose[2] < z_floor:
