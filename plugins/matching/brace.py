@@ -7,7 +7,7 @@ Used by the ``surface_match`` stage (a brace with two housings and a horn) and b
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -49,12 +49,13 @@ def _fits(cluster: Cluster, model: SurfaceModel, area_tol: float) -> bool:
 def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], counts: dict[str, int],
                 seed: int, params: RegistrationParams | None = None, up: np.ndarray | None = None,
                 x_hint: np.ndarray | None = None, plane_clearance_mm: float = 0.4, area_tol: float = 0.35,
-                use_plane: bool = True) -> SceneMatch:
+                use_plane: bool = True, view_dir: np.ndarray | None = None) -> SceneMatch:
     """Find up to ``counts[g]`` instances of each model group ``g`` in ``points_mm``.
 
     A group is a list of models competing for the same clusters (the left and right housing:
     the better-scoring one names the instance). Clusters are assigned to the group whose
-    footprint they fit; each instance takes the best-scoring remaining cluster.
+    footprint they fit; each instance takes the best-scoring remaining cluster. ``view_dir``
+    (input frame): direction from the scene towards the scanner's camera, for the score.
     """
     p = params or RegistrationParams()
     rng = np.random.default_rng(seed)
@@ -65,6 +66,8 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
         lo = points_mm.min(0) - [0.0, 0.0, 2 * plane_clearance_mm]
         T_in_P = np.eye(4)
         T_in_P[:3, 3] = [0.0, 0.0, lo[2]]
+    if view_dir is not None:
+        p = replace(p, view_dir_P=T_in_P[:3, :3].T @ (np.asarray(view_dir, float) / np.linalg.norm(view_dir)))
     clusters = cluster_instances(points_mm, T_in_P, plane_clearance_mm=plane_clearance_mm)
     pre_s = time.perf_counter() - t0
     instances: list[InstanceMatch] = []
@@ -84,6 +87,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                 label=reg.model, T_in_part=T_in_P @ reg.T_P_part, score=reg.score,
                 ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, wall_s=wall,
                 meta={"rival_model": reg.meta.get("rival_model"), "points": reg.meta.get("points"),
+                      "model_coverage": reg.meta.get("model_coverage"), "scene_coverage": reg.meta.get("scene_coverage"),
                       "footprint_area_mm2": c.footprint_area_mm2},
             ))
         if len(cand) < counts.get(gname, 1):

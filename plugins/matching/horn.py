@@ -2,10 +2,11 @@
 
 Conventions (docs/matching.md, "Side rule"):
 
-* ``T_base_horn`` is the pose of ``horn_mesh(variant, dispensing_angle_deg=0)``: its frame
-  {N} has z along the horn axis and x pointing at the bead's centre.
-* ``horn_dispensing_deg`` is the bead direction's angle about the base z axis, from base +x,
-  in (-180, 180].
+* ``T_base_horn`` is the pose of ``horn_mesh(variant, dispensing_angle_deg=horn_dispensing_deg)``:
+  its frame {N} has z along the horn axis and x along base +x projected onto the plane normal
+  to that axis (so {N} is yaw-aligned with the base).
+* ``horn_dispensing_deg`` is the bead centre's angle about the horn axis, from {N}'s +x, in
+  (-180, 180]; with {N} yaw-aligned that is also its direction about base z from base +x.
 * The side rule: the bead faces *away from the housing's tab*, i.e. along ``-side_sign * x_H``
   (-x of {H} for a left housing, whose tab is at +x; +x of {H} for a right housing).
 * ``gripper_rotation_deg`` is the rotation about the base z axis (the horn axis, gripper
@@ -78,3 +79,20 @@ def locate_bead(model: SurfaceModel, scene_P: np.ndarray, T_P_horn: np.ndarray, 
     for radius, iters, _fine in p.fine_scales:
         T, _, _ = icp_point_to_surface(model, scene_P, T, radius, iters)
     return T, info
+
+
+def base_aligned_horn(T_base_horn_bead: np.ndarray) -> tuple[np.ndarray, float]:
+    """From a horn pose whose x points at the bead, the yaw-aligned pose and the bead angle (deg)."""
+    R = T_base_horn_bead[:3, :3]
+    z = R[:, 2]
+    ex = np.array([1.0, 0.0, 0.0])
+    x = ex - z * (z @ ex)
+    if np.linalg.norm(x) < 1e-9:  # horn axis along base x: fall back to base y
+        x = np.array([0.0, 1.0, 0.0]) - z * z[1]
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    bead = R[:, 0]
+    angle = wrap_deg(float(np.rad2deg(np.arctan2(bead @ y, bead @ x))))
+    T = T_base_horn_bead.copy()
+    T[:3, :3] = np.column_stack([x, y, z])
+    return T, angle

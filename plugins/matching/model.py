@@ -76,6 +76,22 @@ class SurfaceModel:
         idx = np.where(inside[..., None], idx, 0)
         return (idx[..., 0], idx[..., 1], idx[..., 2]), inside
 
+    def visible_from(self, dir_part: np.ndarray, eps_mm: float = 1e-3) -> np.ndarray:
+        """Mask of the top samples not shadowed along ``dir_part`` (unit, part frame, towards the
+        camera): the triangulation shadow. Cached per direction (rounded to 1e-3)."""
+        import open3d as o3d
+
+        key = tuple(np.round(dir_part, 3))
+        cache = self.__dict__.setdefault("_vis_cache", {})
+        if key not in cache:
+            d = np.asarray(key, float) / np.linalg.norm(key)
+            rays = np.hstack([self.top_points_mm + eps_mm * d, np.tile(d, (len(self.top_points_mm), 1))])
+            occ = self.raycasting_scene().test_occlusions(o3d.core.Tensor(rays.astype(np.float32)), nthreads=1)
+            if len(cache) > 512:
+                cache.clear()
+            cache[key] = ~occ.numpy().astype(bool)
+        return cache[key]
+
     def grid_distance(self, x_mm: np.ndarray, cap_mm: float) -> np.ndarray:
         """Distance to the surface from the grid (nearest voxel), capped; outside the grid = cap."""
         ijk, inside = self._voxel(x_mm)

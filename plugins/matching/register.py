@@ -11,8 +11,9 @@ Frames: the cluster's points are in the plane frame {P} (z = support normal); th
    surface (Open3D closest points): point-to-plane where the closest point lies inside a face,
    point-to-point on edges, so flat tops cannot slide. Multi-scale: the inlier radius shrinks
    (``icp_radii_mm``) as the point count grows. Full 6-DoF.
-3. **Score** - fraction of the model's visible surface samples with a scene point within
-   ``support_mm``.
+3. **Score** - the smaller of the model coverage (fraction of the model's visible surface
+   samples with a scene point within ``support_mm``) and the scene coverage (fraction of the
+   instance's points within ``support_mm`` of the model).
 """
 
 from __future__ import annotations
@@ -30,14 +31,17 @@ class RegistrationParams:
     yaw_step_deg: float = 5.0
     coarse_points: int = 600
     fine_points: int = 3000
-    candidates: int = 2
+    candidates: int = 2  # per model
     candidate_separation_deg: float = 20.0
     #: (inlier radius mm, iterations) on the coarse points with grid look-ups, for every candidate
     wide_scales: tuple[tuple[float, int], ...] = ((1.5, 5), (0.6, 3))
     #: (inlier radius mm, iterations, use fine points) with exact closest points, for the winner
-    fine_scales: tuple[tuple[float, int, bool], ...] = ((0.4, 4, False), (0.25, 4, True))
+    fine_scales: tuple[tuple[float, int, bool], ...] = ((0.4, 8, False), (0.25, 5, True))
     support_mm: float = 0.25
+    score_points: int = 12000
     coarse_cap_mm: float = 1.5
+    #: unit vector (plane frame {P}) from the surface towards the scanner's camera, if known
+    view_dir_P: np.ndarray | None = None
 
 
 @dataclass
@@ -49,6 +53,9 @@ class Registration:
     inliers: int
     coarse_cost: float
     meta: dict = field(default_factory=dict)
+
+
+MIN_INLIERS = 30
 
 
 def rot_z(a: float) -> np.ndarray:
@@ -115,7 +122,7 @@ def icp_point_to_surface(model: SurfaceModel, scene_P: np.ndarray, T_P_part: np.
         dist = np.linalg.norm(r_vec, axis=1)
         inl = dist < radius_mm
         n_in = int(inl.sum())
-        if n_in < 6:
+        if n_in < MIN_INLIERS:
             break
         x, r_vec, dist, fn, edge = x[inl], r_vec[inl], dist[inl], fn[inl], edge[inl]
         # over a face interior r_vec is along the face normal: point-to-plane (exact signed
@@ -127,6 +134,9 @@ def icp_point_to_surface(model: SurfaceModel, scene_P: np.ndarray, T_P_part: np.
         H = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
         g = (J * w[:, None]).T @ res
         xi = -np.linalg.solve(H, g)
+        # trust region: never move further than the inlier radius (or ~6 deg) in one step
+        scale = min(1.0, radius_mm / max(np.linalg.norm(xi[3:]), 1e-12), 0.1 / max(np.linalg.norm(xi[:3]), 1e-12))
+        xi *= scale
         T_part_P = _expmap(xi) @ T_part_P
         rms = float(np.sqrt(np.mean(res**2)))
         if np.linalg.norm(xi[:3]) < tol_rad and np.linalg.norm(xi[3:]) < tol_mm:
@@ -134,11 +144,35 @@ def icp_point_to_surface(model: SurfaceModel, scene_P: np.ndarray, T_P_part: np.
     return np.linalg.inv(T_part_P), rms, n_in
 
 
-def surface_score(model: SurfaceModel, tree: cKDTree, T_P_part: np.ndarray, support_mm: float) -> float:
-    """Fraction of the model's visible surface samples that have a scene point within ``support_mm``."""
-    pts = model.top_points_mm @ T_P_part[:3, :3].T + T_P_part[:3, 3]
+def surface_score(model: SurfaceModel, tree: cKDTree, T_P_part: np.ndarray, support_mm: float,
+                  scene_P: np.ndarray | None = None, exact: bool = False,
+                  view_dir_P: np.ndarray | None = None) -> tuple[float, float, float]:
+    """(score, model coverage, scene coverage).
+
+    *Model coverage*: fraction of the model's visible surface samples with a scene point within
+    ``support_mm`` (the HALCON-style score). *Scene coverage*: fraction of ``scene_P`` within
+    ``support_mm`` of the model surface, so a smaller part inside a larger one cannot score
+    high. The score is the smaller of the two. With ``view_dir_P`` (unit vector towards the
+    scanner's camera), model samples in the triangulation shadow do not count.
+    """
+    top = model.top_points_mm
+    if view_dir_P is not None:
+        vis = model.visible_from(T_P_part[:3, :3].T @ view_dir_P)
+        top = top[vis] if vis.sum() >= 10 else top
+    pts = top @ T_P_part[:3, :3].T + T_P_part[:3, 3]
     d, _ = tree.query(pts, k=1, distance_upper_bound=support_mm)
-    return float(np.mean(np.isfinite(d)))
+    model_cov = float(np.mean(np.isfinite(d)))
+    if scene_P is None:
+        return model_cov, model_cov, float("nan")
+    T_part_P = np.linalg.inv(T_P_part)
+    x = scene_P @ T_part_P[:3, :3].T + T_part_P[:3, 3]
+    if exact:
+        q = model.closest(x)[0]
+        dist = np.linalg.norm(x - q, axis=1)
+    else:
+        dist = model.grid_distance(x, 10 * support_mm)
+    scene_cov = float(np.mean(dist < support_mm))
+    return min(model_cov, scene_cov), model_cov, scene_cov
 
 
 def refine(model: SurfaceModel, coarse_P: np.ndarray, fine_P: np.ndarray, T0: np.ndarray,
@@ -154,8 +188,10 @@ def refine(model: SurfaceModel, coarse_P: np.ndarray, fine_P: np.ndarray, T0: np
         for radius, iters, fine in p.fine_scales:
             T, rms, n_in = icp_point_to_surface(model, fine_P if fine else coarse_P, T, radius, iters)
     tree = tree if tree is not None else cKDTree(fine_P)
-    score = surface_score(model, tree, T, p.support_mm)
-    return Registration(model.name, T, score, rms, n_in, np.nan)
+    score, model_cov, scene_cov = surface_score(model, tree, T, p.support_mm, coarse_P, exact=stage != "wide",
+                                                view_dir_P=p.view_dir_P)
+    return Registration(model.name, T, score, rms, n_in, np.nan,
+                        meta={"model_coverage": model_cov, "scene_coverage": scene_cov})
 
 
 def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
@@ -175,7 +211,9 @@ def match_cluster(models: list[SurfaceModel], scene_P: np.ndarray, rng: np.rando
 
     coarse_P = subsample(scene_P, p.coarse_points, rng)
     fine_P = subsample(scene_P, p.fine_points, rng)
-    tree = cKDTree(fine_P)
+    # scores look for support among up to ``score_points`` scene points (dense enough that every
+    # visible model sample has a neighbour within support_mm)
+    tree = cKDTree(subsample(scene_P, p.score_points, rng)) if len(scene_P) > len(fine_P) else cKDTree(fine_P)
     trials: list[Registration] = []
     for model in models:
         for cost, T0 in coarse_yaw_search(model, coarse_P, p):

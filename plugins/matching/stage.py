@@ -17,7 +17,7 @@ LABELS = ("left_housing", "right_housing", "horn")
 class SurfaceMatchParams(StrictModel):
     """Parameters of the surface-based matcher (lengths mm, angles deg, scores 0..1)."""
 
-    min_score: float = Field(0.6, ge=0, le=1, description="below this surface score a match fails the stage")
+    min_score: float = Field(0.9, ge=0, le=1, description="below this surface score a match fails the stage")
     ambiguity_max: float = Field(0.985, gt=0, le=1, description="rival/best score ratio above which a match "
                                  "is reported ambiguous")
     fail_on_ambiguity: bool = Field(False, description="fail the stage when a match is ambiguous")
@@ -106,7 +106,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
                 T_base_scanner: np.ndarray | None = None) -> tuple[PartPoses, dict]:
     """Match a brace scan; returns the poses and the per-match report. Raises StageFailed."""
     from .brace import match_scene
-    from .horn import dispensing_target_deg, gripper_rotation_deg, locate_bead, wrap_deg, yaw_in_base_deg
+    from .horn import base_aligned_horn, dispensing_target_deg, gripper_rotation_deg, locate_bead
     from .register import RegistrationParams
     from .scene import subsample
 
@@ -125,7 +125,8 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
     R_sb = T_bs[:3, :3].T
     groups = {"housing": [models["left_housing"], models["right_housing"]], "horn": [models["horn"]]}
     res = match_scene(pts, groups, {"housing": 2, "horn": 1}, seed, rp, up=R_sb @ [0.0, 0.0, 1.0],
-                      x_hint=R_sb @ [1.0, 0.0, 0.0], plane_clearance_mm=p.plane_clearance_mm)
+                      x_hint=R_sb @ [1.0, 0.0, 0.0], plane_clearance_mm=p.plane_clearance_mm,
+                      view_dir=camera_direction(scan))
     matches: dict[str, Match] = {}
     report: dict[str, dict] = {}
     for inst in res.instances:
@@ -158,7 +159,8 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
                          "T_base_part": T_base_part.tolist()}
     horn_deg = grip_deg = None
     if "horn" in matches:
-        horn_deg = wrap_deg(yaw_in_base_deg(matches["horn"].T_base_part[:3, :3]))
+        matches["horn"].T_base_part, horn_deg = base_aligned_horn(matches["horn"].T_base_part)
+        report["horn"]["T_base_part"] = matches["horn"].T_base_part.tolist()
         report["horn"]["dispensing_deg"] = horn_deg
         report["horn"]["bead_found"] = matches["horn"].meta.get("bead_found")
         housing = f"{side}_housing"
@@ -185,3 +187,13 @@ def _horn_top_mm(model) -> float:
 
 def _horn_radius_mm(model) -> float:
     return float(np.hypot(model.top_points_mm[:, 0], model.top_points_mm[:, 1]).max())
+
+
+def camera_direction(scan) -> np.ndarray | None:
+    """Scanner frame direction from the scanned surface to the triangulation camera, from the
+    scan's ``camera_offset_mm`` and ``working_distance_mm`` metadata (None when absent)."""
+    off, wd = scan.meta.get("camera_offset_mm"), scan.meta.get("working_distance_mm")
+    if off is None or wd is None:
+        return None
+    d = np.array([0.0, float(off[1]), -float(wd)])
+    return d / np.linalg.norm(d)

@@ -104,7 +104,8 @@ def scan_meshes(meshes: list[TriMesh], T_base_scanner: np.ndarray, rng: np.rando
     pts = np.column_stack([gx[ok], gy[ok], z[ok]])
     return ScanResult(points_scanner_mm=pts, T_base_scanner=T_base_scanner.copy(), profiles_z_mm=z,
                       resolution_x_mm=resolution_x_mm, pitch_y_mm=pitch_y_mm,
-                      meta={"source": "earphone_plugins.matching.synthetic", "noise_mm": noise_mm})
+                      meta={"source": "earphone_plugins.matching.synthetic", "noise_mm": noise_mm,
+                            "camera_offset_mm": [0.0, baseline_mm, 0.0], "working_distance_mm": STANDOFF_MM})
 
 
 def synthetic_brace_scan(variant, seed: int, *, T_base_scanner: np.ndarray | None = None,
