@@ -181,3 +181,17 @@ def test_bad_sim_plc_params_are_located_in_the_recipe(tmp_path: Path):
     path.write_text(RECIPE.replace("retries: 2", "retries: 3, timeout_s: 0.2").replace("timeout_s: 0.1, ", ""))
     with pytest.raises(RecipeError, match=r"recipe.yaml:8:\d+: cell.plc.params.timing: .*within 0.5 s"):
         load_recipe(path, plugins.registry)
+
+
+def test_shipped_recipe_scans_after_the_plc_handshake(tmp_path: Path):
+    """recipes/cellio_sim_scan.yaml: the scanner stage waits for the simulated brace and axis over TCP."""
+    from pipeline_core.engine import Engine
+    from pipeline_core.plugins import load_plugins
+    from pipeline_core.recipe import load_recipe
+
+    plugins = load_plugins()
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "cellio_sim_scan.yaml"
+    loaded = load_recipe(recipe, plugins.registry, ["cell.line_scanner.params.profile_pitch_mm=0.5"])
+    code, report = Engine(loaded, plugins, tmp_path).run()
+    assert code == 0, report["failure"]
+    assert report["extra"]["scan"]["job"] == 1
