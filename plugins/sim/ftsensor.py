@@ -33,22 +33,34 @@ class SimGamma(ForceTorqueSensor):
         self._seq = 0
         self._t_last = world.time_s
         self._last: WrenchSample | None = None
+        self._block = np.zeros((0, 6))
+        self._k = 0
 
     def _raw(self) -> tuple[int, float, np.ndarray, bool]:
         t = self.world.time_s
         dt_s = 1.0 / self.p.sample_rate_hz
         n_new = int(math.floor((t - self._t_last) / dt_s + 1e-9))
         if n_new > 0:
-            self._bias += self._drift * math.sqrt(n_new * dt_s) * self._rng.standard_normal(6)
+            self._bias += self._drift * math.sqrt(n_new * dt_s) * self._gauss()
             lost = self._rng.random() < self.p.packet_loss_prob if self.p.packet_loss_prob > 0 else False
             self._seq += n_new + (1 if lost else 0)
             self._t_last += n_new * dt_s
         true = self.world.wrench_sensor_frame()
-        w = true + self._bias + self._noise * self._rng.standard_normal(6)
-        overload = bool(np.any(np.abs(w) > self._range))
-        w = np.clip(w, -self._range, self._range)
+        w = true + self._bias + self._noise * self._gauss()
+        over = np.abs(w) > self._range
+        overload = bool(over.any())
+        if overload:
+            w = np.clip(w, -self._range, self._range)
         w = np.round(w / self._res) * self._res
         return self._seq, t, w, overload
+
+    def _gauss(self) -> np.ndarray:
+        """Six standard normals, drawn in blocks (same sequence for the same seed)."""
+        if self._k >= len(self._block):
+            self._block = self._rng.standard_normal((512, 6))
+            self._k = 0
+        self._k += 1
+        return self._block[self._k - 1]
 
     def read(self) -> WrenchSample:
         """The newest sample; the same sample again if no new one arrived since the last read."""

@@ -157,3 +157,24 @@ def nearest_solution(sols: list[np.ndarray], q_near, limits_rad) -> np.ndarray |
 def rotvec_between(R_from: np.ndarray, R_to: np.ndarray) -> np.ndarray:
     """Axis-angle (base frame) turning ``R_from`` into ``R_to``."""
     return matrix_to_rotvec(R_to @ R_from.T)
+
+
+def ik_near(T06, q_near, limits_rad, hint: int | None = None) -> tuple[np.ndarray | None, int | None]:
+    """Nearest in-limit solution and its branch index; ``hint`` (the last branch) is tried first.
+
+    A servo loop stays on one branch (shoulder, elbow, wrist configuration), so checking that
+    branch alone is enough unless it jumped (> 0.3 rad) or left the limits.
+    """
+    sols = ik_flange_all(T06)
+    if hint is not None and len(sols) == 8:
+        q = nearest_solution([sols[hint]], q_near, limits_rad)
+        if q is not None and float(np.max(np.abs(q - np.asarray(q_near, float)))) < 0.3:
+            return q, hint
+    q = nearest_solution(sols, q_near, limits_rad)
+    if q is None:
+        return None, None
+    branch = None
+    if len(sols) == 8:
+        d = [float(np.max(np.abs(np.arctan2(np.sin(s - q), np.cos(s - q))))) for s in sols]
+        branch = int(np.argmin(d))
+    return q, branch

@@ -34,7 +34,7 @@ class SimUR5Params(StrictModel):
     contact_solref: tuple[float, float] = Field(
         (0.002, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
     contact_solimp: tuple[float, float, float, float, float] = Field(
-        (0.95, 0.99, 0.0005, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
+        (0.99, 0.995, 0.001, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
     multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
     hole_segments: int = Field(24, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
     # --- brace, housings, horn nest

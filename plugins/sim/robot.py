@@ -29,6 +29,10 @@ class SimUR5(RobotBackend):
         self.world = world
         self.control_period_s = params.control_period_s
         self._limits = np.array(params.joint_limits_rad, float)
+        self._lo, self._hi = self._limits[:, 0].copy(), self._limits[:, 1].copy()
+        self._branch: int | None = None
+        self._J_q: np.ndarray | None = None
+        self._J_inv: np.ndarray | None = None
         self._T_flange_tcp = np.eye(4)
         self._T_flange_tcp[2, 3] = (params.ft_sensor_height_mm + params.gripper_length_mm) * MM
         self._T_tcp_flange = np.linalg.inv(self._T_flange_tcp)
@@ -38,7 +42,6 @@ class SimUR5(RobotBackend):
         self._xd = np.zeros(6)
         self._speed_acc = 0.25
         self._speed_until_s = math.inf
-        self._T_cmd = self._fk(self._q_cmd)
         self._servo_q = self._q_cmd.copy()
         self._stopped = False
         self.protective_stop_reason: str | None = None
@@ -52,12 +55,13 @@ class SimUR5(RobotBackend):
         return kin.fk_flange(q) @ self._T_flange_tcp
 
     def _ik(self, T_base_tcp: np.ndarray, q_near) -> np.ndarray:
-        sols = kin.ik_flange_all(T_base_tcp @ self._T_tcp_flange)
-        if not sols:
-            raise ValueError(f"pose {kin.T_to_pose(T_base_tcp)} is out of the UR5's reach")
-        q = kin.nearest_solution(sols, q_near, self._limits)
+        T06 = T_base_tcp @ self._T_tcp_flange
+        q, branch = kin.ik_near(T06, q_near, self._limits, self._branch)
         if q is None:
+            if not kin.ik_flange_all(T06):
+                raise ValueError(f"pose {kin.T_to_pose(T_base_tcp)} is out of the UR5's reach")
             raise ValueError(f"pose {kin.T_to_pose(T_base_tcp)} needs joints outside the joint limits")
+        self._branch = branch
         return q
 
     def getInverseKinematics(self, pose: list[float]) -> list[float]:
@@ -70,9 +74,12 @@ class SimUR5(RobotBackend):
     def _external_force_n(self) -> float:
         """|F| at the tool minus the payload's weight (what the controller's stop watches)."""
         w = self.world
-        F_base = w.T_base_ftsite()[:3, :3] @ w.wrench_sensor_frame()[:3]
+        if w.data.ncon == 0:
+            return 0.0  # nothing touches anything: only gravity and inertia load the tool
+        F_base = w.ft_site_R() @ w.wrench_sensor_frame()[:3]
         mass = self.payload_kg + (self.world.variant.horn.mass_g * 1e-3 if w.grasped else 0.0)
-        return float(np.linalg.norm(F_base - mass * GRAVITY))
+        F_base[2] -= mass * GRAVITY[2]
+        return float(np.sqrt(F_base @ F_base))
 
     def _period(self, q_des, qd_des) -> bool:
         """Servo to ``q_des`` for one period; False if a protective stop happened."""
@@ -157,7 +164,6 @@ class SimUR5(RobotBackend):
                 return False
             prev = qk
         self._settle(q_goal)
-        self._T_cmd = self._fk(q_goal)
         return not self._stopped
 
     def moveL(self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2) -> bool:
@@ -200,7 +206,6 @@ class SimUR5(RobotBackend):
                 return False
             prev = qk
         self._settle(prev)
-        self._T_cmd = T_goal
         return not self._stopped
 
     def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
@@ -210,7 +215,6 @@ class SimUR5(RobotBackend):
         if self._stopped:
             return False
         if self._mode != "speed":
-            self._T_cmd = self._fk(self._q_cmd)
             self._xd = np.zeros(6)
         self._mode = "speed"
         self._xd_target = xd
@@ -238,23 +242,35 @@ class SimUR5(RobotBackend):
         self._mode = "idle"
 
     def _speed_update(self) -> None:
+        """One period of speedL: ramp the TCP velocity, map it to joint velocities (J^-1), integrate."""
         dt = self.control_period_s
         target = self._xd_target if self.world.time_s < self._speed_until_s else np.zeros(6)
         step = target - self._xd
         lim = self._speed_acc * dt
         nrm = float(np.linalg.norm(step))
         self._xd = target.copy() if nrm <= lim else self._xd + step * (lim / nrm)
-        T = self._T_cmd.copy()
-        T[:3, 3] += self._xd[:3] * dt
-        T[:3, :3] = kin.rotvec_to_matrix(self._xd[3:] * dt) @ T[:3, :3]
-        try:
-            q = self._ik(T, self._q_cmd)
-        except ValueError as exc:
-            self._protective_stop(f"speedL: {exc}")
+        Jinv = self._jinv()
+        qd = None if Jinv is None else Jinv @ self._xd
+        if qd is None or float(np.abs(qd).max()) > self.p.max_joint_speed_rad_s:
+            self._protective_stop("speedL: joint speed limit or singularity")
             self.world.step_period()
             return
-        self._T_cmd = T
-        self._period(q, (q - self._q_cmd) / dt)
+        q = self._q_cmd + qd * dt
+        if ((q < self._lo) | (q > self._hi)).any():
+            self._protective_stop("speedL: joint limit reached")
+            self.world.step_period()
+            return
+        self._period(q, qd)
+
+    def _jinv(self) -> np.ndarray | None:
+        """J^-1 at the commanded joints, recomputed when they moved > 1 mrad (speedL's velocity map)."""
+        if self._J_q is None or float(np.max(np.abs(self._q_cmd - self._J_q))) > 1e-3:
+            try:
+                self._J_inv = np.linalg.inv(self.world.tcp_jacobian())
+            except np.linalg.LinAlgError:
+                self._J_inv = None
+            self._J_q = self._q_cmd.copy()
+        return self._J_inv
 
     def triggerProtectiveStop(self) -> bool:
         self._protective_stop("triggerProtectiveStop")

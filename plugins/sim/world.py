@@ -83,6 +83,8 @@ class SimWorld:
         self.data.ctrl[:6] = q0
         self.data.ctrl[6:12] = 0.0
         mujoco.mj_forward(m, self.data)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
         self.grasped = False
         self.grasp_events: list[dict] = []
         self.max_horn_penetration_m = 0.0
@@ -162,10 +164,19 @@ class SimWorld:
 
     def _track_penetration(self) -> None:
         d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if (c.geom1 == self._horn_geom or c.geom2 == self._horn_geom) and c.dist < -self.max_horn_penetration_m:
-                self.max_horn_penetration_m = float(-c.dist)
+        if d.ncon:
+            c = d.contact
+            g = c.geom
+            mine = (g[:, 0] == self._horn_geom) | (g[:, 1] == self._horn_geom)
+            pen = -float(c.dist[mine].min(initial=0.0))
+            if pen > self.max_horn_penetration_m:
+                self.max_horn_penetration_m = pen
+
+    def tcp_jacobian(self) -> np.ndarray:
+        """6x6 Jacobian of the TCP (linear; angular, base axes) over the arm joints, at the current state."""
+        jp, jr = self._jacp, self._jacr
+        self._mj.mj_jacSite(self.model, self.data, jp, jr, self._tcp_site)
+        return np.vstack([jp[:, self._arm_vadr], jr[:, self._arm_vadr]])
 
     # ------------------------------------------------------------------ poses and sensing
     def site_T(self, site: int) -> np.ndarray:
@@ -173,6 +184,9 @@ class SimWorld:
 
     def T_base_tcp(self) -> np.ndarray:
         return self.site_T(self._tcp_site)
+
+    def ft_site_R(self) -> np.ndarray:
+        return self.data.site_xmat[self._ft_site].reshape(3, 3)
 
     def T_base_ftsite(self) -> np.ndarray:
         return self.site_T(self._ft_site)
