@@ -75,6 +75,12 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
     used: set[int] = set()
     for gname, models in groups.items():
         cand = [c for c in clusters if c.index not in used and any(_fits(c, m, area_tol) for m in models)]
+        if len(cand) < counts.get(gname, 1):  # a part touching its fixture (the horn in its nest)?
+            for c in [c for c in clusters if c.index not in used and c not in cand]:
+                sub = split_by_height(c, models[0], area_tol, len(clusters))
+                if sub is not None:
+                    clusters.append(sub)
+                    cand.append(sub)
         regs: list[tuple[Registration, Cluster, float]] = []
         for c in cand:
             t1 = time.perf_counter()
@@ -96,3 +102,25 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                             f"footprints {[round(c.footprint_area_mm2) for c in clusters]} mm^2; "
                             f"model footprint {round(models[0].footprint_area_mm2)} mm^2)")
     return SceneMatch(instances, T_in_P, clusters, pre_s, rejected)
+
+
+def split_by_height(cluster: Cluster, model: SurfaceModel, area_tol: float, index: int,
+                    step_mm: float = 0.5) -> Cluster | None:
+    """The part of an oversized cluster that stands above its surroundings, if it fits ``model``.
+
+    Cuts the cluster at rising heights above the plane; at each cut the pieces are re-clustered
+    and compared with the model's footprint above the same height. Separates a horn from the
+    lower walls of its nest, which touch it in the scan.
+    """
+    if cluster.footprint_area_mm2 <= model.footprint_area_mm2 * (1 + area_tol):
+        return None
+    z_model = model.top_points_mm[:, 2] - model.mesh.vertices_mm[:, 2].min()
+    for h in np.arange(step_mm, 0.8 * model.height_mm, step_mm):
+        area_model = float((z_model > h).sum() * model.top_spacing_mm**2)
+        if area_model <= 0:
+            break
+        for c in cluster_instances(cluster.points_P_mm, np.eye(4), plane_clearance_mm=float(h)):
+            if (1 - area_tol) <= c.footprint_area_mm2 / area_model <= (1 + area_tol) and \
+                    0.6 <= c.height_mm / max(model.height_mm, 1e-9) <= 1.4:
+                return Cluster(index, c.points_P_mm, c.footprint_area_mm2, c.height_mm, c.centroid_P_mm)
+    return None

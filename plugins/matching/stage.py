@@ -107,7 +107,9 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
     """Match a brace scan; returns the poses and the per-match report. Raises StageFailed."""
     from .brace import match_scene
     from .horn import base_aligned_horn, dispensing_target_deg, gripper_rotation_deg, locate_bead
-    from .register import RegistrationParams
+    from scipy.spatial import cKDTree
+
+    from .register import RegistrationParams, surface_score
     from .scene import subsample
 
     T_bs = np.asarray(scan.T_base_scanner if T_base_scanner is None else T_base_scanner, float)
@@ -135,11 +137,17 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
         if inst.label == "horn":
             T_P = np.linalg.inv(res.T_in_P) @ T_in_part
             cl = res.clusters[inst.cluster].points_P_mm
-            sub = subsample(cl, p.fine_points, np.random.default_rng(seed))
+            rng = np.random.default_rng(seed)
+            sub = subsample(cl, p.fine_points, rng)
             var_horn = models["horn"]
             T_P, bead = locate_bead(var_horn, sub, T_P, _horn_top_mm(var_horn), _horn_radius_mm(var_horn), rp)
             T_in_part = res.T_in_P @ T_P
             meta.update(bead)
+            # re-score at the turned pose (the bead now sits where the model has it)
+            score, mcov, scov = surface_score(var_horn, cKDTree(subsample(cl, rp.score_points, rng)), T_P,
+                                              rp.support_mm, sub, exact=True, view_dir_P=_view_dir_P(scan, res))
+            inst.score = score
+            meta.update(model_coverage=mcov, scene_coverage=scov)
             # the cylinder scores alike at every yaw: the bead decides, so its spread is the ambiguity
             inst.ambiguity = 1.0 - bead.get("bead_concentration", 0.0)
             meta["rival_model"] = None
@@ -197,3 +205,8 @@ def camera_direction(scan) -> np.ndarray | None:
         return None
     d = np.array([0.0, float(off[1]), -float(wd)])
     return d / np.linalg.norm(d)
+
+
+def _view_dir_P(scan, res) -> np.ndarray | None:
+    d = camera_direction(scan)
+    return None if d is None else res.T_in_P[:3, :3].T @ d
