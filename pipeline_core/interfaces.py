@@ -108,6 +108,21 @@ class RobotBackend(Backend):
         """Leave freedrive (ur_rtde ``endTeachMode``). Optional."""
         raise NotImplementedError
 
+    # --- controller-side contact primitives (ur_rtde names). Optional: NotImplementedError = not offered
+    def moveUntilContact(self, xd: list[float], direction: list[float] = (0.0,) * 6,
+                         acceleration: float = 1.2) -> bool:
+        """Move at TCP speed ``xd`` until the controller detects contact, then retract to it. Optional."""
+        raise NotImplementedError
+
+    def forceMode(self, task_frame: list[float], selection_vector: list[int], wrench: list[float], type: int,
+                  limits: list[float]) -> bool:  # noqa: A002 - ur_rtde's name
+        """Controller force mode (damping and gain scaling are the backend's, set before entering). Optional."""
+        raise NotImplementedError
+
+    def forceModeStop(self) -> bool:
+        """Leave force mode. Optional."""
+        raise NotImplementedError
+
     def robot_time_s(self) -> float:
         """Controller time since connection (simulated time in the sim). Used for cycle time."""
         raise NotImplementedError
