@@ -255,6 +255,12 @@ def make_fake_ur(state: FakeUr):
         def forceModeStop(self):
             return self._r("forceModeStop")
 
+        def teachMode(self):
+            return self._r("teachMode")
+
+        def endTeachMode(self):
+            return self._r("endTeachMode")
+
         def moveUntilContact(self, xd, direction=(0.0,) * 6, acceleration=1.2):
             return self._r("moveUntilContact", xd, direction, acceleration)
 

@@ -115,6 +115,14 @@ def test_move_until_contact_and_protective_stop_seen_during_move(ur):
         robot.moveJ([0.1] * 6)
 
 
+def test_contact_primitives_are_part_of_the_robot_interface(ur):
+    robot, state = ur
+    for name in ("moveUntilContact", "forceMode", "forceModeStop", "teachMode", "endTeachMode"):
+        assert getattr(type(robot), name) is not getattr(RobotBackend, name)
+    assert robot.teachMode() and robot.endTeachMode()
+    assert state.names()[-2:] == ["teachMode", "endTeachMode"]
+
+
 def test_unreachable_pose_is_value_error(ur):
     robot, state = ur
     state.fail["getInverseKinematics"] = []

@@ -182,6 +182,13 @@ class UrRtdeRobot(RobotBackend):
     def forceModeStop(self):
         return self._ok("forceModeStop", self.rtde_c.forceModeStop)
 
+    def teachMode(self):
+        self._check_state("teachMode")
+        return self._ok("teachMode", self.rtde_c.teachMode)
+
+    def endTeachMode(self):
+        return self._ok("endTeachMode", self.rtde_c.endTeachMode)
+
     # ------------------------------------------------------------------ receive
     def _recv(self, call: str, fn) -> list[float]:
         if not self.rtde_r.isConnected():
