@@ -117,10 +117,12 @@ def evaluate_cmd(train_path, tests, methods, params, json_out, plots) -> None:
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="write the scores as JSON")
 @click.option("--plots", is_flag=True, help="write Fig. 9 / Fig. 10 PNGs into the out folder")
 @click.option("--update-models", is_flag=True, help="also write each stage's model file named in the recipe")
+@click.option("--horn-pose", default=None, metavar="X,Y,Z,RX,RY,RZ",
+              help="--source cell: the horn's nest pose (mm, rad) if the matcher does not report the horn")
 @click.option("--repeats", type=click.IntRange(1, 100), default=1, show_default=True,
               help="repeat with seeds seed, seed+1, ... and report the mean RMSE")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="override a recipe value")
-def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, repeats, overrides) -> None:
+def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pose, repeats, overrides) -> None:
     """Reproduce Table III: teach on Pose 0 at 8°, test on Poses 0, 1, 2 at 15°, beside the paper."""
     from pipeline_core.plugins import get_plugins
     from pipeline_core.recipe import load_recipe
@@ -148,7 +150,7 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, repeats,
         if source == "model":
             data = model_datasets(loaded.recipe.variant, seed, folder)
         else:
-            data = cell_datasets(loaded, folder, console, seed=seed)
+            data = cell_datasets(loaded, folder, console, seed=seed, horn_pose=horn_pose, overrides=list(overrides))
         runs.append((data, evaluate(data.train, data.tests, names)))
     data, ev = runs[0]
     if repeats > 1:

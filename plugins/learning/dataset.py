@@ -4,8 +4,8 @@ Units: N, N·m, degrees. Rows are validated one by one; every problem names the 
 line (the header is line 1) and the column, and is raised together as a UserInputError
 (exit 2). Values that look like the wrong unit are rejected:
 
-* a force beyond the Gamma's overload (1200 N lateral, 4100 N axial) -> probably mN, not N;
-* a torque beyond 79 N·m (82 N·m about z) -> probably N·mm, not N·m;
+* a force beyond the Gamma's sensing range (130 N lateral, 400 N axial, +5 %) -> mN, not N;
+* a torque beyond its 10 N·m range (+5 %) -> N·mm, not N·m;
 * ``|theta_deg| > 720`` -> not degrees; a whole ``theta_deg`` column within ±2π that spans
   more than 90 "degrees"' worth of radians (π/2) -> radians, not degrees.
 """
@@ -26,9 +26,10 @@ from pipeline_core.errors import Issue, UserInputError
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
 COLUMNS = (*WRENCH_COLUMNS, "theta_deg")
-#: per-axis limit beyond which a value is taken for a unit mistake (Gamma SI-130-10 overload)
-UNIT_LIMITS = {"fx": (1200.0, "N (mN given?)"), "fy": (1200.0, "N (mN given?)"), "fz": (4100.0, "N (mN given?)"),
-               "tx": (79.0, "N·m (N·mm given?)"), "ty": (79.0, "N·m (N·mm given?)"), "tz": (82.0, "N·m (N·mm given?)")}
+#: per-axis limit beyond which a value is taken for a unit mistake: the Gamma SI-130-10's sensing
+#: range (Table II) + 5 %; a healthy sensor saturates there, so a larger reading is not in N / N·m
+UNIT_LIMITS = {"fx": (136.5, "N (mN given?)"), "fy": (136.5, "N (mN given?)"), "fz": (420.0, "N (mN given?)"),
+               "tx": (10.5, "N·m (N·mm given?)"), "ty": (10.5, "N·m (N·mm given?)"), "tz": (10.5, "N·m (N·mm given?)")}
 MIN_ROWS = 3
 SIDECAR_SUFFIX = ".json"
 
@@ -104,7 +105,7 @@ def load_dataset(path: str | Path) -> Dataset:
                 issues.append(Issue(file, line, col, c, f"not finite: {raw!r} (NaN and inf are not allowed)"))
             elif c in UNIT_LIMITS and abs(v) > UNIT_LIMITS[c][0]:
                 limit, unit = UNIT_LIMITS[c]
-                issues.append(Issue(file, line, col, c, f"{v:g} exceeds the sensor's overload {limit:g}: "
+                issues.append(Issue(file, line, col, c, f"{v:g} exceeds the sensor's range {limit:g}: "
                                                       f"wrong unit? expected {unit}"))
             elif c == "theta_deg" and abs(v) > 720.0:
                 issues.append(Issue(file, line, col, c, f"{v:g} is not an angle in degrees (|theta| > 720)"))

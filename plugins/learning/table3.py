@@ -58,7 +58,8 @@ def recipe_methods(loaded) -> list[tuple[str, str]]:
     return [(st.key, st.plugin) for st in loaded.recipe.stages if st.kind == "regressor" and st.plugin in METHODS]
 
 
-def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None) -> Table3Data:
+def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
+                  horn_pose: str | None = None, overrides: list[str] | None = None) -> Table3Data:
     """Teach the four datasets on the recipe's cell, one fresh cell per pose (the robot backend
     must take ``housing_pose: pose0|pose1|pose2``, as ``sim_ur5`` does)."""
     import contextlib
@@ -74,10 +75,11 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None) 
     plan += [(p, TEST["n_points"], TEST["spacing_deg"], f"test_pose{p}_15deg.csv") for p in TEST["poses"]]
     sets = []
     for pose, n, spacing, name in plan:
-        sets_ = [f"cell.robot.params.housing_pose=pose{pose}"] + ([f"seed={seed}"] if seed is not None else [])
+        sets_ = [*(overrides or []), f"cell.robot.params.housing_pose=pose{pose}"]
+        sets_ += [f"seed={seed}"] if seed is not None else []
         posed = load_recipe(loaded.path, get_plugins().registry, sets_)
         with contextlib.ExitStack() as stack:
             run_teach(posed, TeachParams(n_points=n, spacing_deg=spacing), out_dir / name, stack, mode="scripted",
-                      pose=pose, console=console)
+                      pose=pose, horn_pose=horn_pose, console=console)
         sets.append(load_dataset(out_dir / name))
     return Table3Data(sets[0], sets[1:], list(TEST["poses"]))

@@ -53,7 +53,7 @@ class TeachParams(StrictModel):
     max_travel_mm: float = Field(8.0, gt=0, le=50, description="descent without contact before a point is skipped")
     force_threshold_n: float = Field(5.0, gt=0, le=100, description="|F| that ends the descent")
     force_limit_n: float = Field(30.0, gt=0, le=300, description="|F| that triggers a protective stop")
-    settle_samples: int = Field(10, ge=1, le=1000, description="samples averaged for W once stopped")
+    settle_samples: int = Field(50, ge=1, le=5000, description="samples averaged for W once stopped (the torque of a 5 N rim contact is a few resolution steps)")
     stale_periods: int = Field(50, ge=1, description="periods without a new sensor sample before a stop")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
