@@ -26,7 +26,7 @@ def soak(handshakes: int) -> tuple[dict[str, list[float]], list[float], int, flo
     """Run full cycles (4 handshakes each); returns latencies per handshake, bare reads, errors, wall."""
     from pymodbus.client import ModbusTcpClient
 
-    from earphone_plugins.cellio.backends import SimPlcLink
+    from earphone_plugins.cellio.simcell import SimPlcLink
     from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
     from pipeline_core.errors import PipelineError
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel, ConfigDict
 
-from earphone_plugins.cellio.backends import SimPlcLink
+from earphone_plugins.cellio.simcell import SimPlcLink
 from earphone_plugins.cellio.link import ModbusPlcLink
 from earphone_plugins.cellio.params import LinkTiming, SimBehaviour, SimPlcParams
 from earphone_plugins.cellio.regmap import RegisterMap

@@ -87,3 +87,23 @@ def test_unsendable_poses_are_refused(poses, msg):
 
 def test_job_ids_wrap_and_skip_zero():
     assert next_job_id(0) == 1 and next_job_id(41) == 42 and next_job_id(65535) == 1
+
+
+@pytest.mark.parametrize("version, ok", [("3.16.1", True), ("3.16.3", True), ("3.16.0", False), ("3.12.2", False),
+                                         ("3.17.0", False), ("4.0.0", False), (None, False), ("dev", False)])
+def test_pymodbus_outside_the_tested_range_is_named(version, ok):
+    from earphone_plugins.cellio.regmap import pymodbus_problem
+
+    problem = pymodbus_problem(version)
+    assert (problem is None) == ok
+    if not ok:
+        assert ">=3.16.1,<3.17" in problem and "earphone-cell[cellio]" in problem
+
+
+def test_installed_pymodbus_is_in_the_tested_range():
+    import pymodbus
+
+    from earphone_plugins.cellio.backends import require_pymodbus
+
+    require_pymodbus()
+    assert pymodbus.__version__.startswith("3.16")

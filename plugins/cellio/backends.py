@@ -2,37 +2,35 @@
 
 from __future__ import annotations
 
-from .link import ModbusPlcLink
-from .params import ModbusPlcParams, SimPlcParams
-from .simcell import SimCell
+from pipeline_core.errors import InfrastructureError
+
+from .regmap import pymodbus_problem
 
 
-class SimPlcLink(ModbusPlcLink):
-    """A ``ModbusPlcLink`` whose peers are the simulated cell's servers; closing it stops them."""
-
-    def __init__(self, params: SimPlcParams):
-        self.cell = SimCell(params.register_map, params.behaviour, host=params.host,
-                            ports=params.ports.model_dump(), unit_id=params.unit_id).start()
-        host = "127.0.0.1" if params.host in ("0.0.0.0", "") else params.host
-        try:
-            endpoints = {k: (host, port, params.unit_id) for k, port in self.cell.ports.items()}
-            super().__init__(endpoints, params.register_map, params.timing)
-        except BaseException:
-            self.cell.close()
-            raise
-
-    def close(self) -> None:
-        try:
-            super().close()
-        finally:
-            self.cell.close()
+def require_pymodbus() -> None:
+    """InfrastructureError naming the fix unless a pymodbus in the tested range is importable."""
+    try:
+        import pymodbus
+    except ImportError:
+        version = None
+    else:
+        version = getattr(pymodbus, "__version__", "unknown")
+    problem = pymodbus_problem(version)
+    if problem:
+        raise InfrastructureError(problem)
 
 
-def make_sim_plc(params: SimPlcParams, bctx) -> SimPlcLink:
+def make_sim_plc(params, bctx):
+    require_pymodbus()
+    from .simcell import SimPlcLink
+
     return SimPlcLink(params)
 
 
-def make_modbus_plc(params: ModbusPlcParams, bctx) -> ModbusPlcLink:
+def make_modbus_plc(params, bctx):
+    require_pymodbus()
+    from .link import ModbusPlcLink
+
     endpoints = {k: (e.host, e.port, e.unit_id) for k, e in
                  (("master", params.master), ("slave", params.slave), ("robot", params.robot))}
     return ModbusPlcLink(endpoints, params.register_map, params.timing)

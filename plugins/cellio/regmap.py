@@ -268,3 +268,25 @@ def decode_poses(regmap: RegisterMap, regs: list[int], mask: int) -> dict[str, l
 def next_job_id(job_id: int) -> int:
     """1..65535, wrapping to 1 (0 is never a job)."""
     return 1 if job_id >= JOB_ID_MAX else job_id + 1
+
+
+#: the pymodbus range this plugin is tested with (pyproject extras `cellio` / `hardware`)
+PYMODBUS_TESTED = ((3, 16, 1), (3, 17, 0))
+
+
+def pymodbus_problem(version: str | None) -> str | None:
+    """Why ``version`` (None = not installed) cannot be used, or None if it is in the tested range."""
+    lo, hi = PYMODBUS_TESTED
+    want = f">={'.'.join(map(str, lo))},<{'.'.join(map(str, hi[:2]))}"
+    if version is None:
+        return f"pymodbus is not installed; pip install 'earphone-cell[cellio]' (pymodbus{want})"
+    try:
+        parts = tuple(int(p) for p in version.split("+")[0].split(".")[:3])
+    except ValueError:
+        return (f"pymodbus {version!r}: cannot read its version; cellio is tested with pymodbus{want}: "
+                f"pip install 'earphone-cell[cellio]'")
+    parts = parts + (0,) * (3 - len(parts))
+    if not lo <= parts < hi:
+        return (f"pymodbus {version} is installed; cellio is tested with pymodbus{want} (its API changed across "
+                f"3.x): pip install 'earphone-cell[cellio]'")
+    return None

@@ -13,7 +13,8 @@ import threading
 import time
 from typing import Any
 
-from .params import SimBehaviour
+from .link import ModbusPlcLink
+from .params import SimBehaviour, SimPlcParams
 from .regmap import FaultCode, PeerStatus, RegisterMap, decode_poses, next_job_id
 
 FC_READ, FC_WRITE = 3, 16
@@ -299,3 +300,24 @@ class SimCell:
             self._loop.call_soon_threadsafe(self._loop.stop)
             self._thread.join(5.0)
         self._loop = None
+
+
+class SimPlcLink(ModbusPlcLink):
+    """A ``ModbusPlcLink`` whose peers are a :class:`SimCell` started for it; closing it stops them."""
+
+    def __init__(self, params: SimPlcParams):
+        self.cell = SimCell(params.register_map, params.behaviour, host=params.host,
+                            ports=params.ports.model_dump(), unit_id=params.unit_id).start()
+        host = "127.0.0.1" if params.host in ("0.0.0.0", "") else params.host
+        try:
+            endpoints = {k: (host, port, params.unit_id) for k, port in self.cell.ports.items()}
+            super().__init__(endpoints, params.register_map, params.timing)
+        except BaseException:
+            self.cell.close()
+            raise
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.cell.close()
