@@ -85,6 +85,8 @@ def test_modbus_exception_response_is_an_error_not_a_value(proxied, cell):
     cell.peers["master"].exception_code = 6
     _timed_error(lambda: link.wait_for_brace(1.0),
                  r"master PLC at .*: answered read of master control words .* with Modbus exception 6 \(DEVICE_BUSY\)")
+    cell.peers["master"].exception_code = None  # the PLC program kept running: the line recovers
+    assert link.wait_for_brace(1.0) == 1
 
 
 def test_register_outside_the_device_is_illegal_address(cell):

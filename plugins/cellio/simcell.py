@@ -41,6 +41,7 @@ class SimPeer:
         self.port = port
         self._kick = asyncio.Event()
         self.stopping = False
+        self._internal = False
         self._next_hb = 0.0
         self._wake: float | None = None
         self._prev: dict[str, int] = {}
@@ -52,6 +53,8 @@ class SimPeer:
         self.requests = 0
 
     async def _on_access(self, fc, start, address, count, registers, values):
+        if self._internal:  # the program's own access: no fault injection, no kick
+            return None
         self.requests += 1
         if self.reply_delay_s:
             await asyncio.sleep(self.reply_delay_s)
@@ -72,19 +75,28 @@ class SimPeer:
         await self.server.shutdown()
 
     # ------------------------------------------------------------------ image access
+    async def _io(self, fc: int, address: int, arg):
+        self._internal = True
+        try:
+            if fc == FC_READ:
+                return await self.server.async_getValues(self.cell.unit_id, fc, address, arg)
+            return await self.server.async_setValues(self.cell.unit_id, fc, address, arg)
+        finally:
+            self._internal = False
+
     async def get_all(self) -> dict[str, int]:
         lo, n = self.regmap.block_pdu(self.peer_key)
-        regs = await self.server.async_getValues(self.cell.unit_id, FC_READ, lo, n)
+        regs = await self._io(FC_READ, lo, n)
         return {k: regs[a - lo] for k, a in self.words.items()}
 
     async def _set(self, values: dict[str, int]) -> None:
         for k, v in values.items():
             if self.image.get(k) != int(v):
-                await self.server.async_setValues(self.cell.unit_id, FC_WRITE, self.words[k], [int(v) & 0xFFFF])
+                await self._io(FC_WRITE, self.words[k], [int(v) & 0xFFFF])
                 self.image[k] = int(v)
 
     async def read_block(self, address: int, count: int) -> list[int]:
-        return await self.server.async_getValues(self.cell.unit_id, FC_READ, address, count)
+        return await self._io(FC_READ, address, count)
 
     def rising(self, img: dict[str, int], key: str) -> bool:
         return img[key] == 1 and self._prev.get(key, 0) != 1
