@@ -17,7 +17,8 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
   1. move the horn over the point: axis at ρ = ``offset_mm`` from O' towards φ_k,
      ``hover_mm`` above the top face, tilted by ``tilt_deg`` about (−sin φ, cos φ, 0) of {H}
      (a combination of tilts about ±x and ±y) so the rim on the φ side is lowest;
-  2. tare the sensor (bias) there, out of contact;
+  2. tare the sensor there, out of contact: device bias, then the mean of ``tare_samples``
+     free samples is subtracted as well (a device bias takes one noisy sample);
   3. descend along −z_H with speedL at ``approach_speed_mm_s`` until |F| ≥ ``force_threshold_n``
      (fixed-rate initPeriod/waitPeriod loop), stop, average ``settle_samples`` samples;
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
@@ -53,6 +54,8 @@ class TeachParams(StrictModel):
     max_travel_mm: float = Field(8.0, gt=0, le=50, description="descent without contact before a point is skipped")
     force_threshold_n: float = Field(5.0, gt=0, le=100, description="|F| that ends the descent")
     force_limit_n: float = Field(30.0, gt=0, le=300, description="|F| that triggers a protective stop")
+    tare_samples: int = Field(50, ge=1, le=5000, description="free-space samples averaged after the sensor bias: "
+                                                          "their mean (the bias' own noise) is subtracted too")
     settle_samples: int = Field(50, ge=1, le=5000, description="samples averaged for W once stopped (the torque of a 5 N rim contact is a few resolution steps)")
     stale_periods: int = Field(50, ge=1, description="periods without a new sensor sample before a stop")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
@@ -67,7 +70,7 @@ class TeachResult:
     point: list[int]
     phi_deg: list[float]
     skipped: list[dict] = field(default_factory=list)
-    tare: list[list[float]] = field(default_factory=list)
+    tare: list[dict] = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -200,22 +203,23 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
         raise UserInputError(f"--mode must be scripted or operator, got {mode!r}")
     watch = _Watch(robot, sensor, p)
     W, th, pts, phis, skipped, tares = [], [], [], [], [], []
+    offset = np.zeros(6)
     if mode == "operator":
-        _operator_start(robot, sensor, watch, prompt, tares)
+        offset = _operator_start(robot, sensor, watch, prompt, tares, p.tare_samples)
     for k in range(p.n_points):
         phi = (p.start_deg + k * p.spacing_deg) % 360.0
         if mode == "scripted":
             hover = teach_tcp_pose(T_base_H, phi, p, p.hover_mm)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
             sensor.bias()
-            watch.hold(3)  # let the tare take and the stream advance
-            tares.append(T_mm_to_pose(pose_to_T_mm(robot.getActualTCPPose())))
+            offset = watch.hold(p.tare_samples)  # what the one-sample device bias left
+            tares.append({"point": k, "tcp_pose": robot.getActualTCPPose(), "residual": offset.round(6).tolist()})
             if not _descend(robot, watch, T_base_H, p):
                 skipped.append({"point": k, "phi_deg": phi, "reason": f"no contact within {p.max_travel_mm} mm"})
                 robot.moveL(hover, p.move_speed_m_s, 0.5)
                 _tick(progress, k, p.n_points)
                 continue
-            w = watch.hold(p.settle_samples)
+            w = watch.hold(p.settle_samples) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
         else:
@@ -229,7 +233,7 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
                 skipped.append({"point": k, "phi_deg": phi, "reason": "skipped by the operator"})
                 _tick(progress, k, p.n_points)
                 continue
-            w = watch.hold(p.settle_samples)
+            w = watch.hold(p.settle_samples) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
         W.append(w)
         th.append(theta)
@@ -248,15 +252,16 @@ def _tick(progress, k, n):
         progress(k + 1, n)
 
 
-def _operator_start(robot, sensor, watch, prompt, tares):
+def _operator_start(robot, sensor, watch, prompt, tares, n_tare) -> np.ndarray:
     (prompt or input)("hold the gripped horn clear of every contact, then press Enter to tare the sensor ")
     sensor.bias()
-    watch.hold(3)
-    tares.append(robot.getActualTCPPose())
+    offset = watch.hold(n_tare)
+    tares.append({"tcp_pose": robot.getActualTCPPose(), "residual": offset.round(6).tolist()})
     try:
         robot.teachMode()
     except NotImplementedError:
         (prompt or input)("this robot backend has no teachMode(): switch on freedrive at the pendant, then press Enter ")
+    return offset
 
 
 def _operator_end(robot):
@@ -275,8 +280,9 @@ def sidecar(result: TeachResult, p: TeachParams, variant, pose: int | None, mode
         "pose": pose,
         "sensor": cell.get("ft_sensor"),
         "robot": cell.get("robot"),
-        "tare": {"how": "sensor.bias() out of contact before each point" if mode == "scripted"
-                 else "sensor.bias() once, horn held clear", "tcp_poses": result.tare},
+        "tare": {"how": ("sensor.bias() out of contact before each point" if mode == "scripted"
+                         else "sensor.bias() once, horn held clear") + f", then the mean of {p.tare_samples} free "
+                 "samples subtracted", "points": result.tare},
         "spacing_deg": p.spacing_deg,
         "params": p.model_dump(mode="json"),
         "T_base_H_mm": np.asarray(T_base_H).tolist(),

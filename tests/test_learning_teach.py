@@ -1,0 +1,154 @@
+"""`teach` in the simulated MuJoCo cell (sim_ur5 + sim_gamma), through the device interfaces only.
+
+The test harness reads the world's truth for the housing and nest poses (as a fixture would be
+taught once); the teach code itself never touches the simulator.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import textwrap
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from earphone_plugins.learning.angles import err_deg  # noqa: E402
+from earphone_plugins.learning.cellrun import open_cell, pick_horn, run_teach  # noqa: E402
+from earphone_plugins.learning.contact_gpr import contact_angle_deg  # noqa: E402
+from earphone_plugins.learning.dataset import load_dataset  # noqa: E402
+from earphone_plugins.learning.teach import TeachParams, teach, teach_tcp_pose  # noqa: E402
+from pipeline_core.errors import SafetyStop  # noqa: E402
+from pipeline_core.interfaces import ForceTorqueSensor  # noqa: E402
+from pipeline_core.plugins import get_plugins  # noqa: E402
+from pipeline_core.recipe import load_recipe  # noqa: E402
+
+RECIPE = textwrap.dedent("""\
+    schema_version: 1
+    name: teach_test
+    seed: 2
+    cell:
+      robot: {plugin: sim_ur5, params: {housing_pose: pose0}}
+      ft_sensor: {plugin: sim_gamma}
+    guard: {plugin: wrench_guard}
+    stages:
+      - {kind: regressor, plugin: gpr, params: {model: unused.npz}}
+    """)
+
+
+@pytest.fixture
+def cell(tmp_path):
+    path = tmp_path / "teach.yaml"
+    path.write_text(RECIPE)
+    loaded = load_recipe(path, get_plugins().registry)
+    with contextlib.ExitStack() as stack:
+        backends = open_cell(loaded, stack)
+        truth = backends["robot"].world.truth()  # harness only
+        yield loaded, backends, truth["T_base_housing_mm"]["left"], truth["T_base_horn_mm"]
+
+
+def _pose_arg(T):
+    from scipy.spatial.transform import Rotation
+
+    rv = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    return ",".join(f"{x:.6f}" for x in [*T[:3, 3], *rv])
+
+
+def test_scripted_teach_records_point_contacts_with_theta_prime(cell):
+    loaded, b, T_H, T_N = cell
+    robot, sensor = b["robot"], b["ft_sensor"]
+    pick_horn(robot, T_N, 0.05)
+    assert robot.world.truth()["horn_grasped"]
+    p = TeachParams(n_points=4, spacing_deg=90.0, start_deg=10.0)
+    r = teach(robot, sensor, T_H, p)
+    assert r.point == [0, 1, 2, 3] and not r.skipped
+    phi = np.array(r.phi_deg)
+    # θ' = direction of OO' in the sensor frame; tool z down mirrors y: θ' = 180° − φ here
+    assert np.all(err_deg(r.theta_deg, 180.0 - phi) < 1.0), r.theta_deg
+    F = np.linalg.norm(r.wrench[:, :3], axis=1)
+    assert np.all(F > 0.5 * p.force_threshold_n) and np.all(F < p.force_limit_n)
+    # a point contact: T = p × F puts the contact on the rim side opposite OO' (sensor 60 mm above the TCP)
+    psi = contact_angle_deg(r.wrench, 0.060)
+    assert np.all(err_deg(psi, r.theta_deg + 180.0) < 25.0), (psi, r.theta_deg)
+    assert not robot.isProtectiveStopped()
+
+
+def test_run_teach_writes_dataset_and_sidecar(tmp_path, cell):
+    loaded, _, T_H, T_N = cell
+    out = tmp_path / "taught.csv"
+    with contextlib.ExitStack() as stack:  # run_teach opens its own cell from the recipe
+        n = run_teach(loaded, TeachParams(n_points=3, spacing_deg=120.0), out, stack, mode="auto", pose=0,
+                      housing_pose=_pose_arg(T_H), horn_pose=_pose_arg(T_N))
+    assert n == 3
+    ds = load_dataset(out)
+    assert len(ds) == 3 and ds.extra["pose"] == ["0"] * 3 and ds.extra["point"] == ["0", "1", "2"]
+    side = ds.sidecar
+    assert side["mode"] == "scripted" and side["pose"] == 0 and side["spacing_deg"] == 120.0
+    assert side["robot"] == "sim_ur5" and side["sensor"] == "sim_gamma" and "date" in side and "tare" in side
+    assert side["variant"]["side"] == "left"
+
+
+def test_operator_mode_prompts_per_point_with_skip_and_finish(cell):
+    loaded, b, T_H, T_N = cell
+    robot, sensor = b["robot"], b["ft_sensor"]
+    pick_horn(robot, T_N, 0.05)
+    p = TeachParams(n_points=4, spacing_deg=90.0)
+    prompts = []
+
+    def operator(text):  # plays the operator: guides the horn into contact for point 1, skips 2, stops at 3
+        prompts.append(text)
+        if text.startswith("point 1/"):
+            robot.moveL(teach_tcp_pose(T_H, 0.0, p, 2.0), 0.05, 0.5)
+            for _ in range(3000):
+                t = robot.initPeriod()
+                robot.speedL([0, 0, -0.002, 0, 0, 0], 0.5, 0.0)
+                w = sensor.read().wrench
+                robot.waitPeriod(t)
+                if np.linalg.norm(w[:3]) > 4.0:
+                    break
+            robot.stopL(10.0)
+            return ""
+        return {"point 2/": "s", "point 3/": "q"}.get(text[:8], "")
+
+    r = teach(robot, sensor, T_H, p, mode="operator", prompt=operator)
+    assert len(prompts) == 5  # tare, no-freedrive notice (the sim has no teachMode), points 1-3
+    assert "tare" in prompts[0] and "teachMode" in prompts[1]
+    assert r.point == [0] and r.skipped == [{"point": 1, "phi_deg": 90.0, "reason": "skipped by the operator"}]
+    assert err_deg(r.theta_deg[0], 180.0) < 1.0 and np.linalg.norm(r.wrench[0, :3]) > 1.0
+
+
+@dataclasses.dataclass
+class _Faulty(ForceTorqueSensor):
+    """A real sim sensor whose stream goes bad after ``after`` reads (NaN or frozen)."""
+
+    inner: object
+    after: int
+    fault: str
+    n: int = 0
+    last: object = None
+
+    def read(self):
+        self.n += 1
+        s = self.inner.read()
+        if self.n <= self.after:
+            self.last = s
+            return s
+        if self.fault == "nan":
+            return dataclasses.replace(s, wrench=np.full(6, np.nan))
+        return self.last  # frozen: the sequence number stops advancing
+
+    def bias(self):
+        self.inner.bias()
+
+
+@pytest.mark.parametrize("fault,rule", [("nan", "ft_nonfinite"), ("stale", "ft_stale")])
+def test_bad_sensor_stream_ends_in_a_protective_stop(cell, fault, rule):
+    loaded, b, T_H, T_N = cell
+    robot = b["robot"]
+    pick_horn(robot, T_N, 0.05)
+    with pytest.raises(SafetyStop) as ei:
+        teach(robot, _Faulty(b["ft_sensor"], after=20, fault=fault), T_H, TeachParams(n_points=2, spacing_deg=90))
+    assert ei.value.event["rule"] == rule and ei.value.event["phase"] == "teach"
+    assert robot.isProtectiveStopped()
