@@ -154,6 +154,7 @@ class SimWorld:
     def step_period(self) -> None:
         """Advance one control period."""
         self._mj.mj_step(self.model, self.data, nstep=self.steps_per_period)
+        self._mj.mj_kinematics(self.model, self.data)  # poses of the new state (sensors lag one step)
         self._track_penetration()
 
     def advance_idle(self, duration_s: float) -> None:
@@ -254,9 +255,20 @@ class SimWorld:
         e = self.p.scanner_calibration_error
         return self.T_base_scanner_true_mm() @ _T(rpy_to_R(np.radians(e[3:6])), e[:3])
 
+    def set_scan_scene(self, meshes: list[tuple[str, TriMesh]], include_cell: bool = False) -> None:
+        """Put extra objects (base frame, mm) under the scanner, e.g. a calibration block.
+
+        With ``include_cell=False`` the scanner sees only these (the brace and parts are hidden
+        from the laser, not from the physics).
+        """
+        self._extra_scan = list(meshes)
+        self._scan_cell = include_cell
+
     def scene_meshes_mm(self) -> list[tuple[str, TriMesh]]:
         """Everything the scanner can see, in base mm, at the current state."""
-        out = []
+        out = list(getattr(self, "_extra_scan", []))
+        if not getattr(self, "_scan_cell", True):
+            return out
         for side, T in self.layout.T_base_housing.items():
             Tm = T.copy()
             Tm[:3, 3] /= MM
