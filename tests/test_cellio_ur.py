@@ -42,11 +42,17 @@ def ur():
     robot.close()
 
 
-def test_connect_arms_watchdog_and_is_a_robot_backend(ur):
+def test_watchdog_is_armed_by_the_first_motion_not_at_connect(ur):
     robot, state = ur
     assert isinstance(robot, RobotBackend)
-    assert ("setWatchdog", 10.0) in state.calls
     assert state.names()[:3] == ["receive_init", "control_init", "io_init"]
+    robot.getActualTCPPose()
+    assert "setWatchdog" not in state.names() and state.watchdog_kicks == 0  # scan and match run first
+    robot.speedL([0, 0, -0.01, 0, 0, 0])
+    assert ("setWatchdog", 10.0) in state.calls
+    kicks = state.watchdog_kicks
+    robot.getActualTCPForce()
+    assert state.watchdog_kicks > kicks  # every call once armed
 
 
 def test_moveL_is_sent_async_and_followed_with_watchdog_kicks(ur):

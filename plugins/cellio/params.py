@@ -28,7 +28,8 @@ class LinkTiming(StrictModel):
     reconnect_attempts: int = Field(3, ge=0, le=10, description="reconnects after a dropped connection")
     reconnect_backoff_s: float = Field(0.02, gt=0, le=1.0, description="first reconnect delay; doubles each attempt")
     poll_s: float = Field(0.002, ge=0, le=0.1, description="pause between polls while waiting for a peer")
-    heartbeat_timeout_s: float = Field(1.0, gt=0, le=30, description="a peer heartbeat unchanged this long is dead")
+    heartbeat_timeout_s: float = Field(3.0, gt=0, le=30,
+                                       description="a peer heartbeat unchanged this long is dead (3 periods at 1 Hz)")
     handshake_timeout_s: float = Field(1.0, gt=0, le=30, description="time a peer may take to acknowledge")
 
     @model_validator(mode="after")
@@ -101,7 +102,8 @@ class UrRtdeParams(StrictModel):
 
     host: str = Field(description="robot IP (Remote Control mode on PolyScope >= 5.6; URSim: 127.0.0.1)")
     frequency_hz: float = Field(-1.0, description="RTDE frequency; -1 = controller default (125 CB3, 500 e-Series)")
-    watchdog_min_hz: float = Field(10.0, ge=0, le=500, description="controller stops if not kicked this often; 0 = off")
+    watchdog_min_hz: float = Field(10.0, ge=0, le=500,
+                                   description="from the first motion on, the controller stops unless kicked this often; 0 = off")
     move_timeout_margin_s: float = Field(2.0, gt=0, le=60, description="a move may exceed its nominal time by this")
     position_tolerance_m: float = Field(2e-4, gt=0, le=0.01, description="a move is done within this of the target")
     joint_tolerance_rad: float = Field(2e-3, gt=0, le=0.1, description="a joint move is done within this")

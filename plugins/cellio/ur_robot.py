@@ -3,8 +3,9 @@
 * Every call that reports failure (False, an exception, a lost connection, a protective or
   emergency stop seen afterwards) ends in ``triggerProtectiveStop`` and an
   InfrastructureError naming the robot and the call.
-* The controller watchdog (``setWatchdog``) is armed at connect and kicked in every
-  ``waitPeriod`` and while a move is followed, so a dead PC stops the arm.
+* The controller watchdog (``setWatchdog``) is armed with the first motion command (not at
+  connect: the scanner and matcher stages run seconds before the arm moves) and kicked by every
+  call after that, in every ``waitPeriod`` and while a move is followed, so a dead PC stops the arm.
 * Moves are sent asynchronously and followed here (target reached within tolerance,
   protective stop, timeout from distance / speed), so the watchdog keeps being kicked.
 * Contact phases map to the controller's own primitives: :meth:`moveUntilContact`, and
@@ -53,8 +54,7 @@ class UrRtdeRobot(RobotBackend):
                 f"(PolyScope >= 5.6) and reachable?") from None
         self.control_period_s = 0.008 if params.frequency_hz == 125 else 0.002
         self._t0 = time.monotonic()
-        if params.watchdog_min_hz > 0:
-            self._ok("setWatchdog", self.rtde_c.setWatchdog, params.watchdog_min_hz)
+        self.watchdog_armed = False
         if params.payload_kg is not None:
             self._ok("setPayload", self.rtde_c.setPayload, params.payload_kg, list(params.payload_cog_m))
 
@@ -78,7 +78,20 @@ class UrRtdeRobot(RobotBackend):
             pass
         return InfrastructureError(f"{self.label}: {call} {detail}{state}; protective stop triggered")
 
+    def _arm_watchdog(self) -> None:
+        if not self.watchdog_armed and self.p.watchdog_min_hz > 0:
+            self._ok("setWatchdog", self.rtde_c.setWatchdog, self.p.watchdog_min_hz)
+        self.watchdog_armed = True
+
+    def _kick(self) -> None:
+        if self.watchdog_armed and self.p.watchdog_min_hz > 0:
+            try:
+                self.rtde_c.kickWatchdog()
+            except RuntimeError as exc:
+                raise self._fault("kickWatchdog", f"raised {exc}") from None
+
     def _do(self, call: str, fn, *args):
+        self._kick()
         try:
             return fn(*args)
         except RuntimeError as exc:
@@ -90,6 +103,8 @@ class UrRtdeRobot(RobotBackend):
         return True
 
     def _check_state(self, call: str) -> None:
+        """Before and during motion: connection up, no stop latched; arms the watchdog."""
+        self._arm_watchdog()
         if not self.rtde_c.isConnected() or not self.rtde_r.isConnected():
             raise self._fault(call, "lost the RTDE connection")
         if self.rtde_r.isEmergencyStopped():
@@ -107,12 +122,13 @@ class UrRtdeRobot(RobotBackend):
             if time.monotonic() > deadline:
                 self._do("stopL", self.rtde_c.stopL, 10.0)
                 raise self._fault(call, f"did not reach its target within {nominal_s + self.p.move_timeout_margin_s:.1f} s")
-            self.rtde_c.kickWatchdog()
+            self._kick()
             self.rtde_c.waitPeriod(t)
 
     # ------------------------------------------------------------------ control
     def moveL(self, pose, speed=0.25, acceleration=1.2):
         pose = [float(v) for v in pose]
+        self._check_state("moveL")
         dist = float(np.linalg.norm(np.subtract(pose[:3], self.getActualTCPPose()[:3])))
         self._ok("moveL", self.rtde_c.moveL, pose, speed, acceleration, True)
 
@@ -125,6 +141,7 @@ class UrRtdeRobot(RobotBackend):
 
     def moveJ(self, q, speed=1.05, acceleration=1.4):
         q = [float(v) for v in q]
+        self._check_state("moveJ")
         dist = float(np.max(np.abs(np.subtract(q, self.getActualQ()))))
         self._ok("moveJ", self.rtde_c.moveJ, q, speed, acceleration, True)
 
@@ -160,7 +177,7 @@ class UrRtdeRobot(RobotBackend):
         return self.rtde_c.initPeriod()
 
     def waitPeriod(self, t_cycle_start):
-        self.rtde_c.kickWatchdog()
+        self._kick()
         self.rtde_c.waitPeriod(t_cycle_start)
 
     # ------------------------------------------------------------------ controller-side contact primitives
