@@ -26,7 +26,7 @@ class InstanceMatch:
     ambiguity: float
     rms_mm: float
     cluster: int
-    wall_s: float
+    cpu_s: float
     meta: dict = field(default_factory=dict)
 
 
@@ -59,7 +59,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
     """
     p = params or RegistrationParams()
     rng = np.random.default_rng(seed)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     if use_plane:
         T_in_P = fit_support_plane(points_mm, up, seed, x_hint=x_hint)
     else:  # no support plane: the frame's own z is "up", everything is one object layer
@@ -69,7 +69,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
     if view_dir is not None:
         p = replace(p, view_dir_P=T_in_P[:3, :3].T @ (np.asarray(view_dir, float) / np.linalg.norm(view_dir)))
     clusters = cluster_instances(points_mm, T_in_P, plane_clearance_mm=plane_clearance_mm)
-    pre_s = time.perf_counter() - t0
+    pre_s = time.process_time() - t0
     instances: list[InstanceMatch] = []
     rejected: list[str] = []
     used: set[int] = set()
@@ -83,15 +83,15 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                     cand.append(sub)
         regs: list[tuple[Registration, Cluster, float]] = []
         for c in cand:
-            t1 = time.perf_counter()
+            t1 = time.process_time()
             reg, _ = match_cluster(models, c.points_P_mm, rng, p)
-            regs.append((reg, c, time.perf_counter() - t1))
+            regs.append((reg, c, time.process_time() - t1))
         regs.sort(key=lambda r: -r[0].score)
         for reg, c, wall in regs[: counts.get(gname, 1)]:
             used.add(c.index)
             instances.append(InstanceMatch(
                 label=reg.model, T_in_part=T_in_P @ reg.T_P_part, score=reg.score,
-                ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, wall_s=wall,
+                ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, cpu_s=wall,
                 meta={"rival_model": reg.meta.get("rival_model"), "points": reg.meta.get("points"),
                       "model_coverage": reg.meta.get("model_coverage"), "scene_coverage": reg.meta.get("scene_coverage"),
                       "footprint_area_mm2": c.footprint_area_mm2},

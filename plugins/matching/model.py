@@ -43,6 +43,7 @@ class SurfaceModel:
     closest_grid_mm: np.ndarray  # (nx, ny, nz, 3) float32 closest surface point of each voxel centre
     normal_grid: np.ndarray  # (nx, ny, nz, 3) float32 face normal at that closest point
     edge_grid: np.ndarray  # (nx, ny, nz) bool: that closest point lies on an edge or vertex
+    near_crease_grid: np.ndarray  # (nx, ny, nz) bool: voxel within CREASE_RADIUS_MM of a sharp edge
     _scene: object = field(default=None, repr=False)
 
     @property
@@ -92,6 +93,12 @@ class SurfaceModel:
             cache[key] = ~occ.numpy().astype(bool)
         return cache[key]
 
+    def near_crease(self, x_mm: np.ndarray) -> np.ndarray:
+        """True for points (part frame) within ``CREASE_RADIUS_MM`` of a sharp edge of the model:
+        the points that fix the in-plane pose of a flat-topped part."""
+        ijk, inside = self._voxel(x_mm)
+        return inside & self.near_crease_grid[ijk]
+
     def grid_distance(self, x_mm: np.ndarray, cap_mm: float) -> np.ndarray:
         """Distance to the surface from the grid (nearest voxel), capped; outside the grid = cap."""
         ijk, inside = self._voxel(x_mm)
@@ -112,6 +119,54 @@ def _on_edge(x: np.ndarray, q: np.ndarray, n: np.ndarray, eps_mm: float = 1e-4) 
     r = x - q
     dist = np.linalg.norm(r, axis=1)
     return (np.abs(np.einsum("ij,ij->i", n, r)) < 0.98 * dist) & (dist > eps_mm)
+
+
+def sharp_edge_points(mesh: TriMesh, angle_deg: float = 30.0, step_mm: float = 0.1) -> np.ndarray:
+    """Points every ``step_mm`` along the mesh edges whose two faces meet at more than ``angle_deg``
+    (and along boundary edges)."""
+    f = mesh.faces
+    v = mesh.vertices_mm
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    # weld coincident vertices so faces of separate shells (e.g. the tab box) share edges
+    _, vid = np.unique(np.round(v, 5), axis=0, return_inverse=True)
+    vid = vid.ravel()
+    e = np.sort(vid[np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])], axis=1)
+    face = np.tile(np.arange(len(f)), 3)
+    order = np.lexsort((e[:, 1], e[:, 0]))
+    e, face = e[order], face[order]
+    same = np.all(e[1:] == e[:-1], axis=1)
+    sharp = []
+    i = 0
+    rep = {k: j for j, k in enumerate(vid)}  # welded id -> one original vertex
+    while i < len(e):
+        j = i
+        while j + 1 < len(e) and same[j]:
+            j += 1
+        normals = n[face[i:j + 1]]
+        if j == i or (normals @ normals[0]).min() < np.cos(np.deg2rad(angle_deg)):
+            sharp.append((rep[e[i, 0]], rep[e[i, 1]]))
+        i = j + 1
+    pts = []
+    for a, b in sharp:
+        L = np.linalg.norm(v[b] - v[a])
+        k = max(int(np.ceil(L / step_mm)), 1)
+        t = np.linspace(0.0, 1.0, k + 1)[:, None]
+        pts.append(v[a] + t * (v[b] - v[a]))
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+CREASE_RADIUS_MM = 0.5
+
+
+def _near_crease(mesh: TriMesh, grid_pts: np.ndarray) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    creases = sharp_edge_points(mesh)
+    if len(creases) == 0:
+        return np.zeros(len(grid_pts), bool)
+    d, _ = cKDTree(creases).query(grid_pts, k=1, distance_upper_bound=CREASE_RADIUS_MM)
+    return np.isfinite(d)
 
 
 def _raycasting_scene(mesh: TriMesh):
@@ -179,6 +234,7 @@ def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: 
         closest_grid_mm=closest.reshape(tuple(dims) + (3,)).astype(np.float32),
         normal_grid=cp["primitive_normals"].numpy().reshape(tuple(dims) + (3,)).astype(np.float32),
         edge_grid=_on_edge(pts, closest, cp["primitive_normals"].numpy()).reshape(tuple(dims)),
+        near_crease_grid=_near_crease(mesh, pts).reshape(tuple(dims)),
     )
     model._scene = scene
     return model

@@ -39,6 +39,7 @@ class RegistrationParams:
     fine_scales: tuple[tuple[float, int, bool], ...] = ((0.4, 8, False), (0.25, 5, True))
     support_mm: float = 0.25
     score_points: int = 12000
+    crease_fraction: float = 0.5
     coarse_cap_mm: float = 1.5
     #: unit vector (plane frame {P}) from the surface towards the scanner's camera, if known
     view_dir_P: np.ndarray | None = None
@@ -223,7 +224,14 @@ def match_cluster(models: list[SurfaceModel], scene_P: np.ndarray, rng: np.rando
     trials.sort(key=lambda r: -r.score)
     best = trials[0]
     model = next(m for m in models if m.name == best.model)
+    # the final scale: half of its points near the model's creases (at the wide-stage pose), which
+    # fix the in-plane pose of a flat-topped part, half spread over the rest
+    T_part_P = np.linalg.inv(best.T_P_part)
+    crease = model.near_crease(scene_P @ T_part_P[:3, :3].T + T_part_P[:3, 3])
+    n_c = min(int(crease.sum()), int(p.fine_points * p.crease_fraction))
+    fine_P = np.vstack([subsample(scene_P[crease], n_c, rng), subsample(scene_P[~crease], p.fine_points - n_c, rng)])
     final = refine(model, coarse_P, fine_P, best.T_P_part, p, tree, stage="fine")
+    final.meta["crease_points"] = n_c
     final.coarse_cost = best.coarse_cost
     final.meta["points"] = int(len(scene_P))
     rival = None

@@ -50,7 +50,7 @@ def fit_support_plane(points_mm: np.ndarray, up: np.ndarray | None, seed: int,
     if len(pts) < 3:
         raise UserInputError("scene has fewer than 3 points: nothing to find a support plane in")
     rng = np.random.default_rng(seed)
-    sub = pts[rng.choice(len(pts), size=min(sample, len(pts)), replace=False)]
+    sub = pts[np.sort(rng.integers(0, len(pts), size=min(sample, len(pts))))]
     tri = sub[rng.integers(0, len(sub), size=(iterations, 3))]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
@@ -94,12 +94,12 @@ def cluster_instances(points_mm: np.ndarray, T_in_P: np.ndarray, plane_clearance
     from scipy import ndimage
 
     R, o = T_in_P[:3, :3], T_in_P[:3, 3]
-    h = (points_mm - o) @ R[:, 2]
-    keep = (h > plane_clearance_mm) & (h < max_height_mm)
+    h = points_mm @ R[:, 2]
+    h0 = float(o @ R[:, 2])
+    keep = (h > h0 + plane_clearance_mm) & (h < h0 + max_height_mm)
     if not keep.any():
         return []
-    above = points_mm[keep] - o
-    P = np.column_stack([above @ R[:, 0], above @ R[:, 1], h[keep]])
+    P = (points_mm[keep] - o) @ R  # plane-frame coordinates of the points above the plane
     ij = np.floor(P[:, :2] / cell_mm).astype(np.int64)
     lo = ij.min(0)
     ij -= lo - 1

@@ -160,10 +160,10 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
         T_base_part = T_bs @ T_in_part
         ambiguous = inst.ambiguity >= p.ambiguity_max
         meta.update({"ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous), "rms_mm": inst.rms_mm,
-                     "wall_s": inst.wall_s})
+                     "cpu_s": inst.cpu_s})
         matches[label] = Match(label, T_base_part, inst.score, meta)
         report[label] = {"score": inst.score, "ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous),
-                         "rival_model": meta.get("rival_model"), "rms_mm": inst.rms_mm, "wall_s": inst.wall_s,
+                         "rival_model": meta.get("rival_model"), "rms_mm": inst.rms_mm, "cpu_s": inst.cpu_s,
                          "T_base_part": T_base_part.tolist()}
     horn_deg = grip_deg = None
     if "horn" in matches:

@@ -1,0 +1,168 @@
+"""Benchmark of surface_match against a plain Open3D FPFH + RANSAC + ICP baseline, same scans.
+
+    OMP_NUM_THREADS=1 python -m benchmarks.bench_matching [--scans 20] [--sim 6] [--baseline-scans 10]
+
+Scans: seeded synthetic brace scans at the sensor's resolution (0.049 mm x 0.1 mm, 3 um range
+noise, 1 % dropouts, triangulation shadows; earphone_plugins.matching.synthetic) and, when the
+simulated cell is installed, scans of its ``sim_laser`` (random housing pose presets). Both
+methods get the same instance points (support plane removed, clustered); the baseline is also
+given the correct model (left or right), so it does not pay for telling the two apart.
+Time per housing is CPU time of this single-threaded process (``time.process_time``, robust to
+other jobs on a shared machine): ours = its instance's registration + its share of the scan
+preprocessing (plane fit and clustering, divided by the three parts); baseline = its registration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def baseline_register(model_pcd, scene_P: np.ndarray, seed: int) -> np.ndarray:
+    """Open3D: FPFH features at 1 mm, RANSAC on feature matches, then multi-scale point-to-point
+    ICP (2.0 -> 1.0 -> 0.5 mm) at a 0.25 mm voxel. Returns T_P_part (model -> scene)."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+    scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene_P))
+    feats = []
+    downs = []
+    for pc in (model_pcd, scene):
+        d = pc.voxel_down_sample(1.0)
+        d.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.0, max_nn=30))
+        feats.append(reg.compute_fpfh_feature(d, o3d.geometry.KDTreeSearchParamHybrid(radius=5.0, max_nn=100)))
+        downs.append(d)
+    res = reg.registration_ransac_based_on_feature_matching(
+        downs[0], downs[1], feats[0], feats[1], False, 1.5, reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(1.5)],
+        reg.RANSACConvergenceCriteria(100000, 0.999))
+    T = res.transformation
+    # fine: scene -> model (every scene point has a model counterpart; not the converse)
+    src, dst = scene.voxel_down_sample(0.25), model_pcd.voxel_down_sample(0.25)
+    T_inv = np.linalg.inv(T)
+    for r in (2.0, 1.0, 0.5):
+        T_inv = reg.registration_icp(src, dst, r, T_inv, reg.TransformationEstimationPointToPoint(),
+                                     reg.ICPConvergenceCriteria(max_iteration=30)).transformation
+    return np.linalg.inv(T_inv)
+
+
+def _model_pcd(mesh):
+    import open3d as o3d
+
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices_mm),
+                                  o3d.utility.Vector3iVector(mesh.faces.astype(np.int32)))
+    return m.sample_points_uniformly(number_of_points=30000)
+
+
+def synthetic_cases(n: int):
+    from earphone_plugins.matching.synthetic import synthetic_brace_scan
+    from pipeline_core.variant import Variant
+
+    v = Variant()
+    for seed in range(n):
+        sc = synthetic_brace_scan(v, 1000 + seed)
+        yield "synthetic", seed, sc.scan, sc.scan.T_base_scanner, {k: sc.T_base_part[k] for k in
+                                                                      ("left_housing", "right_housing")}
+
+
+def sim_cases(n: int):
+    try:
+        from earphone_plugins.sim.laser import SimLaser
+        from earphone_plugins.sim.params import SimLaserParams, SimUR5Params
+        from earphone_plugins.sim.world import SimWorld
+    except ImportError:
+        return
+    from pipeline_core.variant import Variant
+
+    v = Variant()
+    for seed in range(n):
+        w = SimWorld(SimUR5Params(housing_pose=("pose0", "pose1", "pose2")[seed % 3], perturb_xy_mm=2.0,
+                                  perturb_yaw_deg=20.0), v, 2000 + seed)
+        scan = SimLaser(SimLaserParams(), w).scan()
+        tr = w.truth()
+        yield "sim_laser", seed, scan, tr["T_base_scanner_true_mm"], {
+            f"{s}_housing": tr["T_base_housing_mm"][s] for s in ("left", "right")}
+        w.close()
+
+
+def run(n_scans: int, n_sim: int, n_baseline: int) -> dict:
+    from earphone_plugins.matching.model import variant_models
+    from earphone_plugins.matching.register import rotation_angle_deg
+    from earphone_plugins.matching.stage import SurfaceMatchParams, match_brace
+    from pipeline_core.variant import Variant
+
+    models = variant_models(Variant())
+    pcds = {k: _model_pcd(models[k].mesh) for k in ("left_housing", "right_housing")}
+    rows = {"ours": {}, "baseline": {}}
+    for source, seed, scan, T_bs, truth in [*synthetic_cases(n_scans), *sim_cases(n_sim)]:
+        poses, rep = match_brace(scan, models, SurfaceMatchParams(min_score=0.0), "left", seed, T_bs)
+        pre = rep["preprocess_s"] / 3
+        for label, T_true in truth.items():
+            m = poses.matches[label]
+            err = (np.linalg.norm(m.T_base_part[:3, 3] - T_true[:3, 3]),
+                   rotation_angle_deg(m.T_base_part[:3, :3], T_true[:3, :3]))
+            rows["ours"].setdefault(source, []).append((*err, m.meta["cpu_s"] + pre))
+        if seed >= n_baseline:
+            continue
+        # baseline on the same instance points, in the same plane frame, with the right model
+        from earphone_plugins.matching.brace import match_scene
+
+        R_sb = T_bs[:3, :3].T
+        res = match_scene(scan.points_scanner_mm, {"h": [models["left_housing"], models["right_housing"]]},
+                          {"h": 2}, seed, up=R_sb @ [0, 0, 1.0], x_hint=R_sb @ [1.0, 0, 0])
+        for inst in res.instances:
+            cl = res.clusters[inst.cluster].points_P_mm
+            T_true_in = np.linalg.inv(T_bs) @ truth[inst.label]
+            label = min(truth, key=lambda k: np.linalg.norm((np.linalg.inv(T_bs) @ truth[k])[:3, 3]
+                                                            - inst.T_in_part[:3, 3]))
+            T_true_P = np.linalg.inv(res.T_in_P) @ np.linalg.inv(T_bs) @ truth[label]
+            t0 = time.process_time()
+            T_P = baseline_register(pcds[label], cl, seed)
+            wall = time.process_time() - t0
+            del T_true_in
+            err = (np.linalg.norm(T_P[:3, 3] - T_true_P[:3, 3]), rotation_angle_deg(T_P[:3, :3], T_true_P[:3, :3]))
+            rows["baseline"].setdefault(source, []).append((*err, wall))
+    return rows
+
+
+def _stats(a: list[tuple[float, float, float]]) -> dict:
+    x = np.array(a)
+    ok = (x[:, 0] <= 0.1) & (x[:, 1] <= 0.5)
+    return {"n": len(x), "t_med": np.median(x[:, 0]), "t_max": x[:, 0].max(), "r_med": np.median(x[:, 1]),
+            "r_max": x[:, 1].max(), "ms_med": 1e3 * np.median(x[:, 2]), "ok": ok.mean()}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scans", type=int, default=20, help="synthetic scans (2 housings each)")
+    ap.add_argument("--sim", type=int, default=6, help="sim_laser scans (0 to skip)")
+    ap.add_argument("--baseline-scans", type=int, default=10, help="scans per source the baseline also runs on")
+    a = ap.parse_args(argv)
+    rows = run(a.scans, a.sim, a.baseline_scans)
+    print(f"\nsurface_match vs Open3D FPFH+RANSAC+ICP baseline (same instance points, one core, "
+          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')})")
+    head = f"{'source':10} {'metric':22} {'ours':>10} {'baseline':>10} {'ours/base':>10}  target"
+    print(head)
+    print("-" * len(head))
+    targets = {"t_med": "<= 0.05", "t_max": "<= 0.1", "r_med": "<= 0.2", "r_max": "<= 0.5", "ms_med": "<= 50",
+               "ok": "1.0"}
+    names = {"t_med": "median transl. mm", "t_max": "worst transl. mm", "r_med": "median rot. deg",
+             "r_max": "worst rot. deg", "ms_med": "median CPU ms/housing", "ok": "within 0.1mm & 0.5deg",
+             "n": "housings"}
+    for source in rows["ours"]:
+        o = _stats(rows["ours"][source])
+        b = _stats(rows["baseline"][source]) if rows["baseline"].get(source) else None
+        for k in ("n", "t_med", "t_max", "r_med", "r_max", "ms_med", "ok"):
+            bv = f"{b[k]:10.4g}" if b else f"{'-':>10}"
+            ratio = f"{o[k] / b[k]:10.3g}" if b and b[k] else f"{'-':>10}"
+            print(f"{source:10} {names[k]:22} {o[k]:10.4g} {bv} {ratio}  {targets.get(k, '')}")
+
+
+if __name__ == "__main__":
+    main()
