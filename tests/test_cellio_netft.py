@@ -100,6 +100,23 @@ def test_stale_stream_raises_naming_the_box(emu):
         s.close()
 
 
+def test_rebooted_box_is_restarted_with_backoff_and_resynchronised(emu):
+    s = NetFtSensor(_params(emu, stale_timeout_s=0.03))
+    try:
+        assert _wait(lambda: s.read().seq > 100)
+        emu.deaf = True  # booting: ignores the start requests
+        emu.reboot()  # stream stops, sequence restarts at 0
+        time.sleep(0.1)
+        with pytest.raises(InfrastructureError, match="stream stopped"):
+            s.read()  # stale data is never served while it is down
+        emu.deaf = False
+        assert _wait(lambda: not _raises(s) and s.read().seq < 100, timeout=1.0)
+        assert s.restarts >= 1 and s.resyncs == 1
+        np.testing.assert_allclose(s.read().wrench, W, atol=1e-5)
+    finally:
+        s.close()
+
+
 def test_high_loss_rate_is_a_fault(emu):
     s = NetFtSensor(_params(emu, loss_window=50, max_loss_fraction=0.2))
     try:

@@ -18,6 +18,7 @@ from . import rdt
 from .params import NetFtParams
 
 MAX_XML_BYTES = 1 << 20
+REORDER_WINDOW = 64  # a record this many behind is late; further behind, the sequence restarted
 
 
 def read_counts_per_unit(url: str, timeout_s: float) -> tuple[float, float]:
@@ -51,7 +52,9 @@ def read_counts_per_unit(url: str, timeout_s: float) -> tuple[float, float]:
 class NetFtSensor(ForceTorqueSensor):
     """Streams RDT records in a receiver thread; :meth:`read` returns the newest one.
 
-    Loss is counted by ``rdt_sequence``; older or duplicate records (reordering) are dropped.
+    Loss is counted by ``rdt_sequence``; older or duplicate records (reordering) are dropped; a
+    sequence far behind the last one is a restarted box and resynchronises. While the stream is
+    stale the start request is re-sent with backoff.
     A stream older than ``stale_timeout_s``, an unreachable port or a loss rate above
     ``max_loss_fraction`` raises InfrastructureError naming the box.
     """
@@ -75,6 +78,10 @@ class NetFtSensor(ForceTorqueSensor):
         self.out_of_order = 0
         self.malformed = 0
         self.received = 0
+        self.restarts = 0
+        self.resyncs = 0
+        self._next_restart = 0.0
+        self._restart_backoff_s = 0.05
         self._win_expected = 0
         self._win_lost = 0
         self._last_seq: int | None = None
@@ -118,12 +125,29 @@ class NetFtSensor(ForceTorqueSensor):
                 f"{self.label}: no RDT record within {self.p.start_timeout_s} s of the start command "
                 f"(is the box at this address, or is another client streaming?)")
 
+    def _restart_if_stale(self) -> None:
+        """Re-send the start request while the stream is stale (lost request, rebooted box): safe,
+        it is idempotent. read() still raises meanwhile, so nothing uses the gap as data."""
+        now = time.monotonic()
+        with self._lock:
+            latest = self._latest
+        if latest is None or now - latest[4] <= self.p.stale_timeout_s or now < self._next_restart:
+            return
+        try:
+            self.sock.send(rdt.request(rdt.CMD_START_REALTIME))
+        except OSError:
+            pass
+        self.restarts += 1
+        self._next_restart = now + self._restart_backoff_s
+        self._restart_backoff_s = min(2 * self._restart_backoff_s, 1.0)
+
     def _rx_loop(self) -> None:
         size = rdt.RECORD.size
         while not self._stop.is_set():
             try:
                 data = self.sock.recv(4096)
             except TimeoutError:
+                self._restart_if_stale()
                 continue
             except ConnectionRefusedError:
                 self._set_fault(f"{self.label}: port unreachable (ICMP): nothing answers RDT requests there")
@@ -143,14 +167,18 @@ class NetFtSensor(ForceTorqueSensor):
         seq, ft_seq, status = rec[0], rec[1], rec[2]
         if self._last_seq is not None:
             d = rdt.seq_delta(seq, self._last_seq)
-            if d <= 0:
+            if -REORDER_WINDOW < d <= 0:
                 self.out_of_order += 1
                 return
+            if d <= 0:  # far behind: the box restarted its sequence (reboot, new stream)
+                self.resyncs += 1
+                d = 1
             self.lost += d - 1
             self._win_expected += d
             self._win_lost += d - 1
         self._last_seq = seq
         self.received += 1
+        self._restart_backoff_s = 0.05
         with self._lock:
             self._latest = (seq, ft_seq, status, np.array(rec[3:], dtype=float), t_rx)
         if self._win_expected >= self.p.loss_window:

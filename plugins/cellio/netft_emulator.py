@@ -41,6 +41,7 @@ class RdtEmulator:
         self.status_word = 0
         self.silent = False
         self.garbage = False
+        self.deaf = False  # ignores requests (booting)
         # what happened
         self.commands: list[int] = []
         self.sent = 0
@@ -98,6 +99,11 @@ class RdtEmulator:
                 self._emit(self._held)
                 self._held = None
 
+    def reboot(self) -> None:
+        """Like a power cycle of the box: the stream stops and its sequence restarts from 0."""
+        self._client = None
+        self.rdt_seq = 0
+
     def _emit(self, data: bytes) -> None:
         try:
             self.sock.sendto(data, self._client)
@@ -111,7 +117,7 @@ class RdtEmulator:
                 data, addr = self.sock.recvfrom(64)
             except (BlockingIOError, OSError):
                 return
-            if len(data) != rdt.REQUEST.size:
+            if len(data) != rdt.REQUEST.size or self.deaf:
                 continue
             header, cmd, _count = rdt.REQUEST.unpack(data)
             if header != rdt.RDT_HEADER:
