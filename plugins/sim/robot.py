@@ -102,9 +102,8 @@ class SimUR5(RobotBackend):
         self._stopped = True
         self.protective_stop_reason = reason
         self._mode = "idle"
-        q = self.world.q()
-        self.world.set_servo(q, np.zeros(6))
-        self._q_cmd = q
+        self.world.brake()
+        self._q_cmd = self.world.q()
 
     @staticmethod
     def _trapezoid(dist: float, vmax: float, amax: float):

@@ -85,6 +85,7 @@ class SimWorld:
         mujoco.mj_forward(m, self.data)
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
+        self._brake_q: np.ndarray | None = None
         self.grasped = False
         self.grasp_events: list[dict] = []
         self.max_horn_penetration_m = 0.0
@@ -147,6 +148,11 @@ class SimWorld:
     def qd(self) -> np.ndarray:
         return self.data.qvel[self._arm_vadr].copy()
 
+    def brake(self) -> None:
+        """Engage the arm's brakes where it is now (protective stop); they stay on for the run."""
+        self._brake_q = self.q()
+        self.set_servo(self._brake_q, np.zeros(6))
+
     def set_servo(self, q_des, qd_des) -> None:
         self.data.ctrl[:6] = q_des
         self.data.ctrl[6:12] = qd_des
@@ -154,6 +160,9 @@ class SimWorld:
     def step_period(self) -> None:
         """Advance one control period."""
         self._mj.mj_step(self.model, self.data, nstep=self.steps_per_period)
+        if self._brake_q is not None:  # brakes on (protective stop): the arm joints do not move
+            self.data.qpos[self._arm_qadr] = self._brake_q
+            self.data.qvel[self._arm_vadr] = 0.0
         self._mj.mj_kinematics(self.model, self.data)  # poses of the new state (sensors lag one step)
         self._track_penetration()
 
