@@ -133,5 +133,5 @@ def run_teach(loaded, p: TeachParams, out: Path, stack: contextlib.ExitStack, *,
     n = len(result.theta_deg)
     write_dataset(out, result.wrench, result.theta_deg,
                   {"pose": ["" if pose is None else pose] * n, "point": result.point,
-                   "phi_deg": [f"{x:.1f}" for x in result.phi_deg]}, side)
+                   "phi_deg": [f"{x:.1f}" for x in result.phi_deg], "contact": result.kind}, side)
     return n

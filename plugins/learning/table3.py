@@ -71,15 +71,20 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
     from .teach import TeachParams
 
     out_dir = Path(out_dir)
-    plan = [(TRAIN["pose"], TRAIN["n_points"], TRAIN["spacing_deg"], "train_pose0_8deg.csv")]
-    plan += [(p, TEST["n_points"], TEST["spacing_deg"], f"test_pose{p}_15deg.csv") for p in TEST["poses"]]
+    plan = [(TRAIN["pose"], TRAIN["n_points"], TRAIN["spacing_deg"], "train_pose0_8deg.csv", 0)]
+    plan += [(p, TEST["n_points"], TEST["spacing_deg"], f"test_pose{p}_15deg.csv", 10 + p) for p in TEST["poses"]]
+    base = loaded.recipe.seed if seed is None else seed
     sets = []
-    for pose, n, spacing, name in plan:
+    for pose, n, spacing, name, k in plan:
+        # the contact model's outlier rates: line contacts become flat presses here
+        spec = DEFAULT_POSES[pose]
+        tp = TeachParams(n_points=n, spacing_deg=spacing, seed=_seed(base, k),
+                         non_point_prob=min(1.0, spec.p_line + spec.p_interference))
         sets_ = [*(overrides or []), f"cell.robot.params.housing_pose=pose{pose}"]
         sets_ += [f"seed={seed}"] if seed is not None else []
         posed = load_recipe(loaded.path, get_plugins().registry, sets_)
         with contextlib.ExitStack() as stack:
-            run_teach(posed, TeachParams(n_points=n, spacing_deg=spacing), out_dir / name, stack, mode="scripted",
+            run_teach(posed, tp, out_dir / name, stack, mode="scripted",
                       pose=pose, horn_pose=horn_pose, console=console)
         sets.append(load_dataset(out_dir / name))
     return Table3Data(sets[0], sets[1:], list(TEST["poses"]))

@@ -22,6 +22,8 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
   3. descend along −z_H with speedL at ``approach_speed_mm_s`` until |F| ≥ ``force_threshold_n``
      (fixed-rate initPeriod/waitPeriod loop), stop, average ``settle_samples`` samples;
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
+A fraction ``non_point_prob`` of points is pressed flat instead (seeded): a non-point contact,
+the outlier the paper reports, so scripted data carry it as taught data do.
 Operator (hardware): per point the operator guides the robot in freedrive (``teachMode``) into
 point contact and confirms at a prompt; W and θ' are recorded the same way.
 Safety: a sensor status word, overload flag, non-finite value, a stream that stops advancing,
@@ -61,6 +63,9 @@ class TeachParams(StrictModel):
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
     sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
+    non_point_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that a point is pressed "
+                                  "with the horn flat (tilt ~0): a non-point contact, the paper's outlier")
+    seed: int = Field(0, description="seed of the scripted non-point contacts")
 
 
 @dataclass
@@ -71,6 +76,7 @@ class TeachResult:
     phi_deg: list[float]
     skipped: list[dict] = field(default_factory=list)
     tare: list[dict] = field(default_factory=list)
+    kind: list[str] = field(default_factory=list)  # point / flat (scripted non-point) / operator
 
 
 # --------------------------------------------------------------------------- geometry
@@ -202,19 +208,25 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
     if mode not in ("scripted", "operator"):
         raise UserInputError(f"--mode must be scripted or operator, got {mode!r}")
     watch = _Watch(robot, sensor, p)
-    W, th, pts, phis, skipped, tares = [], [], [], [], [], []
+    rng = np.random.default_rng(p.seed)
+    flat = p.model_copy(update={"tilt_deg": 0.05})
+    W, th, pts, phis, skipped, tares, kinds = [], [], [], [], [], [], []
     offset = np.zeros(6)
     if mode == "operator":
         offset = _operator_start(robot, sensor, watch, prompt, tares, p.tare_samples)
     for k in range(p.n_points):
         phi = (p.start_deg + k * p.spacing_deg) % 360.0
+        kind = "point"
         if mode == "scripted":
-            hover = teach_tcp_pose(T_base_H, phi, p, p.hover_mm)
+            pk = p
+            if p.non_point_prob > 0 and rng.random() < p.non_point_prob:
+                pk, kind = flat, "flat"
+            hover = teach_tcp_pose(T_base_H, phi, pk, p.hover_mm)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
             sensor.bias()
             offset = watch.hold(p.tare_samples)  # what the one-sample device bias left
             tares.append({"point": k, "tcp_pose": robot.getActualTCPPose(), "residual": offset.round(6).tolist()})
-            if not _descend(robot, watch, T_base_H, p):
+            if not _descend(robot, watch, T_base_H, pk):
                 skipped.append({"point": k, "phi_deg": phi, "reason": f"no contact within {p.max_travel_mm} mm"})
                 robot.moveL(hover, p.move_speed_m_s, 0.5)
                 _tick(progress, k, p.n_points)
@@ -235,7 +247,9 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
                 continue
             w = watch.hold(p.settle_samples) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
+        kind = "operator" if mode == "operator" else kind
         W.append(w)
+        kinds.append(kind)
         th.append(theta)
         pts.append(k)
         phis.append(phi)
@@ -244,7 +258,7 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
         _operator_end(robot)
     if not W:
         raise UserInputError("teach recorded no contact: every point was skipped")
-    return TeachResult(np.array(W), np.array(th), pts, phis, skipped, tares)
+    return TeachResult(np.array(W), np.array(th), pts, phis, skipped, tares, kinds)
 
 
 def _tick(progress, k, n):
