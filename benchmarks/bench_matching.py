@@ -6,7 +6,8 @@ Scans: seeded synthetic brace scans at the sensor's resolution (0.049 mm x 0.1 m
 noise, 1 % dropouts, triangulation shadows; earphone_plugins.matching.synthetic) and, when the
 simulated cell is installed, scans of its ``sim_laser`` (random housing pose presets). Both
 methods get the same instance points (support plane removed, clustered); the baseline is also
-given the correct model (left or right), so it does not pay for telling the two apart.
+given the correct model (left or right), so it does not pay for telling the two apart, and the
+model surface a top-down scanner sees (see ``_model_pcd``).
 Time per housing is CPU time of this single-threaded process (``time.process_time``, robust to
 other jobs on a shared machine): ours = its instance's registration + its share of the scan
 preprocessing (plane fit and clustering, divided by the three parts); baseline = its registration.
@@ -52,12 +53,23 @@ def baseline_register(model_pcd, scene_P: np.ndarray, seed: int) -> np.ndarray:
     return np.linalg.inv(T_inv)
 
 
-def _model_pcd(mesh):
+def _model_pcd(model):
+    """The model surface a top-down scanner can see: uniform samples of the mesh facing up
+    (normal z > 0.3) and not covered from above. Giving the baseline the full closed surface
+    (bottom, walls) makes its FPFH features unlike the scene's and RANSAC fails outright."""
     import open3d as o3d
 
+    mesh = model.mesh
     m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices_mm),
                                   o3d.utility.Vector3iVector(mesh.faces.astype(np.int32)))
-    return m.sample_points_uniformly(number_of_points=30000)
+    m.compute_triangle_normals()
+    pc = m.sample_points_uniformly(number_of_points=60000, use_triangle_normal=True)
+    pts, nrm = np.asarray(pc.points), np.asarray(pc.normals)
+    up = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    rays = np.hstack([pts + 1e-3 * up, up]).astype(np.float32)
+    occluded = model.raycasting_scene().test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+    keep = (nrm[:, 2] > 0.3) & ~occluded
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[keep]))
 
 
 def synthetic_cases(n: int):
@@ -98,7 +110,7 @@ def run(n_scans: int, n_sim: int, n_baseline: int) -> dict:
     from pipeline_core.variant import Variant
 
     models = variant_models(Variant())
-    pcds = {k: _model_pcd(models[k].mesh) for k in ("left_housing", "right_housing")}
+    pcds = {k: _model_pcd(models[k]) for k in ("left_housing", "right_housing")}
     rows = {"ours": {}, "baseline": {}}
     for source, seed, scan, T_bs, truth in [*synthetic_cases(n_scans), *sim_cases(n_sim)]:
         poses, rep = match_brace(scan, models, SurfaceMatchParams(min_score=0.0), "left", seed, T_bs)
