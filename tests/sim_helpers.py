@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from earphone_plugins.sim.ftsensor import SimGamma
-from earphone_plugins.sim.params import SimGammaParams, SimLaserParams, SimUR5Params
-from earphone_plugins.sim.robot import SimUR5
-from earphone_plugins.sim.world import SimWorld
+from earphone_plugins.sim.cell import make_cell as _make_cell
+from earphone_plugins.sim.params import SimLaserParams
 from pipeline_core.variant import Variant
 
 QUIET_FT = dict(noise_std=(0,) * 6, bias_initial_max=(0,) * 6, bias_drift_per_sqrt_s=(0,) * 6,
@@ -16,11 +14,8 @@ TOOL_DOWN_RV = [0.0, np.pi, 0.0]  # rotation pi about y: tool z along base -z
 
 
 def make_cell(seed: int = 0, variant: Variant | None = None, ft: dict | None = None, **robot_params):
-    p = SimUR5Params(**robot_params)
-    world = SimWorld(p, variant or Variant(), seed)
-    robot = SimUR5(p, world)
-    sensor = SimGamma(SimGammaParams(**(ft if ft is not None else {})), world)
-    return world, robot, sensor
+    c = _make_cell(seed, variant, robot=robot_params, ft=ft)
+    return c.world, c.robot, c.ft_sensor
 
 
 def laser_params(**kw) -> SimLaserParams:

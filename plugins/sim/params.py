@@ -36,7 +36,7 @@ class SimUR5Params(StrictModel):
     contact_solimp: tuple[float, float, float, float, float] = Field(
         (0.99, 0.995, 0.001, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
     multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
-    hole_segments: int = Field(24, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
+    hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
     # --- brace, housings, horn nest
     brace_origin_mm: Vec3 = Field((450.0, 0.0, 0.0), description="brace frame {B} origin (top face centre) in base (mm)")
     brace_yaw_deg: float = Field(0.0, description="yaw of {B} about base z (deg)")

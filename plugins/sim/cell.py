@@ -1,0 +1,31 @@
+"""Build a simulated cell outside a recipe run (tests, benchmarks, teaching scripts)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipeline_core.variant import Variant
+
+from .params import SimGammaParams, SimLaserParams, SimUR5Params
+
+
+@dataclass
+class SimCell:
+    world: object
+    robot: object
+    ft_sensor: object
+    line_scanner: object
+
+
+def make_cell(seed: int = 0, variant: Variant | None = None, robot: dict | None = None, ft: dict | None = None,
+              laser: dict | None = None) -> SimCell:
+    """World + sim_ur5 + sim_gamma + sim_laser from plain dicts of their params (as in a recipe)."""
+    from .ftsensor import SimGamma
+    from .laser import SimLaser
+    from .robot import SimUR5
+    from .world import SimWorld
+
+    p = SimUR5Params(**(robot or {}))
+    world = SimWorld(p, variant or Variant(), seed)
+    return SimCell(world, SimUR5(p, world), SimGamma(SimGammaParams(**(ft or {})), world),
+                   SimLaser(SimLaserParams(**(laser or {})), world))
