@@ -16,18 +16,10 @@ from benchmarks.common import Figure, print_table
 AREA = "learning"
 
 
-def _median_us(fn, n: int) -> float:
+def _median_s(fn, n: int) -> float:
+    """Median wall time of ``n`` calls of ``fn`` (seconds)."""
     ts = []
     for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts) * 1e6)
-
-
-def _fit_s(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
@@ -52,8 +44,8 @@ def collect(quick: bool = False) -> list[Figure]:
     p = AdaBoostGprParams(n_members=10, threshold_deg=0.5)
     reps = 3 if quick else 5
     fit_adaboost_gpr(W, th, p)  # warm-up: imports scikit-learn outside the timing
-    t_ada = _fit_s(lambda: fit_adaboost_gpr(W, th, p), reps)
-    t_gpr = _fit_s(lambda: fit_gpr(W, th, GprParams(n_restarts=0)), reps)
+    t_ada = _median_s(lambda: fit_adaboost_gpr(W, th, p), reps)
+    t_gpr = _median_s(lambda: fit_gpr(W, th, GprParams(n_restarts=0)), reps)
     fitted = fit_adaboost_gpr(W, th, p)
     T = len(fitted.sklearn)
     figs.append(Figure(AREA, f"adaboost_gpr fit, n=45, T={T}", t_ada, "s", "one GPR fit (T=1)", t_gpr,
@@ -74,12 +66,12 @@ def collect(quick: bool = False) -> list[Figure]:
     n = 300 if quick else 2000
     for _ in range(50):
         pred.predict(q)
-    t_closed = _median_us(lambda: pred.predict(q), n)
-    t_sk = _median_us(sk_members, max(50, n // 10))
+    t_closed = _median_s(lambda: pred.predict(q), n) * 1e6
+    t_sk = _median_s(sk_members, max(50, n // 10)) * 1e6
     figs.append(Figure(AREA, f"adaboost_gpr predict 1 sample (closed form, T={T})", t_closed, "µs",
                        "sklearn member by member", t_sk, target="<= 25 µs"))
     cg = predictor(train("contact_gpr", Dataset(W, th)))
-    t_cg = _median_us(lambda: cg.predict(q), n)
+    t_cg = _median_s(lambda: cg.predict(q), n) * 1e6
     figs.append(Figure(AREA, "contact_gpr predict 1 sample", t_cg, "µs", "adaboost_gpr closed form", t_closed))
 
     # Table III on the contact model, mean over seeds: contact_gpr vs adaboost_gpr (and the others)

@@ -124,10 +124,17 @@ def run_teach(loaded, p: TeachParams, out: Path, stack: contextlib.ExitStack, *,
         if T_base_N is None:
             raise UserInputError("no horn located to pick: give --horn-pose, or --no-pick if it is gripped")
         pick_horn(robot, T_base_N, p.move_speed_m_s)
-    with Progress(console=console, transient=False) as bar:
-        task = bar.add_task(f"teach ({mode})", total=p.n_points)
-        result = teach(robot, sensor, T_base_H, p, mode=mode, prompt=prompt,
-                       progress=lambda k, n: bar.update(task, completed=k))
+    if mode == "operator":  # a live bar would redraw over the operator's prompts: plain lines instead
+        def said(k, n):
+            if console is not None:
+                console.print(f"teach (operator): {k}/{n} points done", markup=False)
+
+        result = teach(robot, sensor, T_base_H, p, mode=mode, prompt=prompt, progress=said)
+    else:
+        with Progress(console=console, transient=False) as bar:
+            task = bar.add_task(f"teach ({mode})", total=p.n_points)
+            result = teach(robot, sensor, T_base_H, p, mode=mode, prompt=prompt,
+                           progress=lambda k, n: bar.update(task, completed=k))
     cell = {k: getattr(recipe.cell, k).plugin for k in ("robot", "ft_sensor") if getattr(recipe.cell, k)}
     side = sidecar(result, p, recipe.variant, pose, mode, cell, T_base_H)
     n = len(result.theta_deg)
