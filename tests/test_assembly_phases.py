@@ -75,7 +75,7 @@ def test_phase_IV_exits_on_the_inside_face(tmp_path):
     out = ph.slide(u)
     assert out["travel_mm"] == pytest.approx(1.0 + ph.p.wall_force_n / K_N_PER_MM, abs=0.05)
     # pressed lightly down while sliding: the floor force settles to press_force_n
-    fz = np.asarray(loop.trace.w_base)[-20:, 2]
+    fz = np.asarray(loop.trace.w)[-20:, 2]
     assert np.all(np.abs(fz - ph.p.press_force_n) < 0.5)
 
 
@@ -88,7 +88,7 @@ def test_phase_IV_without_an_inside_face_fails_at_the_travel_limit(tmp_path):
 def test_phase_VI_exits_at_the_seat_force_and_reports_depth(tmp_path):
     robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)], z0_mm=0.0)
     out = ph.insert(np.zeros(3), hole_depth_mm=3.0)
-    assert ph.p.insert_force_n <= float(np.asarray(loop.trace.w_base)[-1, 2]) <= ph.p.insert_force_n + 0.7
+    assert ph.p.insert_force_n <= float(np.asarray(loop.trace.w)[-1, 2]) <= ph.p.insert_force_n + 0.7
     assert out["depth_mm"] == pytest.approx(3.0 + ph.p.insert_force_n / K_N_PER_MM, abs=0.05)
 
 
@@ -156,7 +156,7 @@ def test_tool_gravity_is_compensated_after_the_tare(tmp_path):
     loop.tare()
     R_t = pose_R(robot.getActualTCPPose()) * Rotation.from_euler("xy", [8, -5], degrees=True)
     ph.rotate_to(R_t, 60.0)
-    w = loop.hold(0.01).w_base
+    w = loop.hold(0.01).w
     assert np.all(np.abs(w[:3]) < 1e-6) and np.all(np.abs(w[3:]) < 1e-6)
     # without the model, the tilt shows up as a spurious lateral force of m g sin(angle)
     raw = loop.last.w_sensor

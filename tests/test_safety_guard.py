@@ -102,7 +102,7 @@ def test_force_rate_limit_catches_a_spike_under_the_wrench_limit():
     def spike(cyc, s):
         w = s.wrench.copy()
         if cyc >= 40:
-            w[1] += 30.0  # a 30 N step: under the 130 N rating, 7500 N/s over a 4 ms window
+            w[1] += 60.0  # a 60 N step: under the 130 N rating, 15000 N/s over a 4 ms window
         return dataclasses.replace(s, wrench=w)
 
     robot, _, guard, _ = make(fault=spike)

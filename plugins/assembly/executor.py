@@ -70,10 +70,10 @@ class SixPhaseExecutor:
         except PhaseError as exc:
             result.reason = str(exc)
             ctx.state.extra["assembly"]["failed_phase"] = exc.phase
-            ctx.guard.trip("phase_failed", str(exc), loop.last.w_base if loop.last else None)
+            ctx.guard.trip("phase_failed", str(exc), loop.last.w if loop.last else None)
         except TimeoutError as exc:
             result.reason = str(exc)
-            ctx.guard.trip("phase_failed", f"{loop.phase}: {exc}", loop.last.w_base if loop.last else None)
+            ctx.guard.trip("phase_failed", f"{loop.phase}: {exc}", loop.last.w if loop.last else None)
         finally:
             ctx.artifacts["assembly"] = result
             ctx.state.extra["assembly"].update({
@@ -114,16 +114,23 @@ class SixPhaseExecutor:
         ctx.record_phase("pick", t0, robot.robot_time_s(), gripper_rotation_deg=rot_deg)
         t1 = robot.robot_time_s()
         loop.set_phase("transfer")
-        loop.move_to(pose_above(c, R_place, p.approach_clearance_mm), p.free_speed_mm_s, tol_mm=0.1)
-        loop.move_to(pose_above(c, R_place, p.approach_height_mm), p.grasp_speed_mm_s, tol_mm=0.01, tol_deg=0.02)
+        # from here on everything is in the housing frame {H}: z is the hole's axis, out of it
+        R_base_H = Rotation.from_matrix(T_h[:3, :3])
+        loop.set_task_frame(c, R_base_H)
+        x_tool = (R_base_H.inv() * R_place).apply([1.0, 0.0, 0.0])
+        R_place = tool_down(float(np.arctan2(x_tool[1], x_tool[0])))  # tool z along -z_H, bead kept
+        origin = np.zeros(3)
+        loop.move_to(pose_above(origin, R_place, p.approach_clearance_mm), p.free_speed_mm_s, tol_mm=0.1)
+        loop.move_to(pose_above(origin, R_place, p.approach_height_mm), p.grasp_speed_mm_s, tol_mm=0.01,
+                     tol_deg=0.02)
         loop.tare()  # sensor tared in free space, tool still, right before contact
         ctx.record_phase("transfer", t1, robot.robot_time_s())
 
-        contact = ph.approach(c, hole_depth)
+        contact = ph.approach(origin, hole_depth)
         meta: dict = {"phase_I": {k: v for k, v in contact.items() if k != "wrench"}}
         theta = None
         if contact["position_error"]:
-            est = ph.estimate_theta(model, contact)
+            est = ph.estimate_theta(model)
             theta = est["theta_deg"]
             ctx.state.theta_deg = theta
             meta["phase_II"] = {k: v for k, v in est.items() if k != "attempts"}
@@ -132,17 +139,15 @@ class SixPhaseExecutor:
             ph.tilt(u)
             meta["phase_IV"] = ph.slide(u)
             meta["phase_V"] = ph.align(R_place, u)
-        seat = ph.insert(c, hole_depth)
+        seat = ph.insert(origin, hole_depth)
         ctx.state.cycle_end_s = seat["t_seated_s"]
-        # success check: depth, axes, peak force
-        top_z = c[2]
-        depth = float((top_z - seat["pose"][2]) / MM)
+        # success check: depth, axes, peak force (all in {H})
+        depth = float(-seat["pose"][2] / MM)
         R_now = pose_R(seat["pose"])
-        axis_h = T_h[:3, :3] @ np.array([0, 0, -1.0])  # into the hole
-        axis_err = float(np.rad2deg(np.arccos(np.clip(R_now.apply([0, 0, 1.0]) @ axis_h, -1, 1))))
-        peak = float(np.max(np.linalg.norm(np.asarray(loop.trace.w_base)[:, :3], axis=1)))
+        axis_err = float(np.rad2deg(np.arccos(np.clip(R_now.apply([0, 0, 1.0]) @ np.array([0, 0, -1.0]), -1, 1))))
+        peak = float(np.max(np.linalg.norm(np.asarray(loop.trace.w)[:, :3], axis=1)))
         ok_depth = abs(depth - hole_depth) <= p.seat_tol_mm
-        ok_axis = axis_err <= p.align_tol_deg + 1.0  # tool orientation vs matched housing axis (scanner error incl.)
+        ok_axis = axis_err <= p.align_tol_deg
         ok_peak = peak <= p.peak_force_limit_n
         reasons = []
         if not ok_depth:
@@ -153,13 +158,13 @@ class SixPhaseExecutor:
             reasons.append(f"peak force {peak:.1f} N > {p.peak_force_limit_n} N")
         if reasons:
             # seated wrongly while pressing on the part: stop, do not retract blindly
-            loop.guard.trip("seat_check", "; ".join(reasons), loop.last.w_base if loop.last else None)
+            loop.guard.trip("seat_check", "; ".join(reasons), loop.last.w if loop.last else None)
         # release and retract
         loop.set_phase("release")
         t2 = robot.robot_time_s()
         robot.setStandardDigitalOut(p.gripper_output, False)
         loop.hold(p.gripper_close_s)
-        pose = robot.getActualTCPPose()
+        pose = loop.pose()
         loop.move_to(make_pose(np.asarray(pose[:3]) + EZ * p.retract_mm * MM, pose_R(pose)),
                      p.grasp_speed_mm_s * 2, tol_mm=0.3, tol_deg=0.5)
         ctx.record_phase("release", t2, robot.robot_time_s())

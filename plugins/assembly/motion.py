@@ -34,12 +34,14 @@ def tool_down(yaw_rad: float) -> Rotation:
 
 @dataclass
 class Sample:
-    """One cycle's view: robot time, TCP pose, contact wrench at the TCP in the base frame."""
+    """One cycle's view, in the loop's task frame {T} (the housing frame during the insertion, z along
+    the hole's axis, out of it; the base frame before): robot time, TCP pose, contact wrench."""
 
     t_s: float
-    pose: list[float]
-    w_base: np.ndarray  # [F (N), T about TCP (N·m)] in base axes, gravity-compensated, tared
+    pose: list[float]  # TCP in {T}: [x y z (m), rotvec (rad)]
+    w: np.ndarray  # [F (N), T about the TCP (N·m)] in {T} axes, gravity-compensated, tared
     w_sensor: np.ndarray  # tared sensor reading as it came (sensor frame)
+    pose_base: list[float] | None = None
 
 
 class Admittance:
@@ -71,19 +73,20 @@ class Admittance:
 class Trace:
     t_s: list[float] = field(default_factory=list)
     phase: list[str] = field(default_factory=list)
-    w_base: list[np.ndarray] = field(default_factory=list)
-    pose: list[list[float]] = field(default_factory=list)
+    w: list[np.ndarray] = field(default_factory=list)
+    pose_base: list[list[float]] = field(default_factory=list)
 
     def add(self, phase: str, s: Sample) -> None:
         self.t_s.append(s.t_s)
         self.phase.append(phase)
-        self.w_base.append(s.w_base.copy())
-        self.pose.append(list(s.pose))
+        self.w.append(s.w.copy())
+        self.pose_base.append(list(s.pose_base))
 
     def csv(self) -> str:
+        """Wrench in the task frame (housing axes during the insertion), TCP pose in the base frame."""
         head = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,x_m,y_m,z_m,rx_rad,ry_rad,rz_rad\n"
         rows = [f"{t:.6f},{ph}," + ",".join(f"{v:.6g}" for v in (*w, *p))
-                for t, ph, w, p in zip(self.t_s, self.phase, self.w_base, self.pose)]
+                for t, ph, w, p in zip(self.t_s, self.phase, self.w, self.pose_base)]
         return head + "\n".join(rows) + ("\n" if rows else "")
 
 
@@ -104,6 +107,25 @@ class ControlLoop:
         self.R_tare: Rotation | None = None
         self.adm = Admittance(params.gains, self.dt)
         self.last: Sample | None = None
+        self.p_task = np.zeros(3)  # origin of {T} in the base frame (m)
+        self.R_task = Rotation.identity()  # orientation of {T} in the base frame
+
+    def set_task_frame(self, origin_m, R_base_task: Rotation) -> None:
+        """Express every pose, wrench and command from now on in {T} (origin_m, R_base_task)."""
+        self.p_task = np.asarray(origin_m, float).copy()
+        self.R_task = R_base_task
+
+    def to_task(self, pose_base) -> list[float]:
+        Ri = self.R_task.inv()
+        return make_pose(Ri.apply(np.asarray(pose_base[:3], float) - self.p_task), Ri * pose_R(pose_base))
+
+    def to_base(self, pose_task) -> list[float]:
+        return make_pose(self.R_task.apply(np.asarray(pose_task[:3], float)) + self.p_task,
+                         self.R_task * pose_R(pose_task))
+
+    def pose(self) -> list[float]:
+        """The TCP pose in {T}."""
+        return self.to_task(self.robot.getActualTCPPose())
 
     # ---------------------------------------------------------------- sensing
     def set_phase(self, name: str) -> None:
@@ -122,7 +144,7 @@ class ControlLoop:
         self.sensor.bias()
         self.robot.zeroFtSensor()
         self.guard.reset_stream()
-        self.R_tare = pose_R(self.robot.getActualTCPPose())
+        self.R_tare = pose_R(self.robot.getActualTCPPose())  # base frame: gravity is along base -z
         self.cycle(lambda s: np.zeros(6))
 
     def _sample(self) -> Sample:
@@ -133,17 +155,19 @@ class ControlLoop:
         if self.R_tare is not None:  # the tare absorbed gravity at R_tare: correct for the change since
             w = w - (self._gravity_sensor(R) - self._gravity_sensor(self.R_tare))
         F, T = w[:3], w[3:] - np.cross(self.tcp_in_s, w[:3])  # torque about the TCP
-        wb = np.concatenate([R.apply(F), R.apply(T)])
-        return Sample(self.robot.robot_time_s(), pose, wb, np.asarray(raw.wrench, float))
+        R_task_tool = self.R_task.inv() * R
+        wt = np.concatenate([R_task_tool.apply(F), R_task_tool.apply(T)])
+        return Sample(self.robot.robot_time_s(), self.to_task(pose), wt, np.asarray(raw.wrench, float), pose)
 
     # ---------------------------------------------------------------- the loop
     def cycle(self, command: Callable[[Sample], np.ndarray]) -> Sample:
         t0 = self.robot.initPeriod()
         s = self._sample()
-        self.ctx.record_wrench(s.w_base)
+        self.ctx.record_wrench(s.w)
         self.trace.add(self.phase, s)
         self.last = s
         v = np.asarray(command(s), float)
+        v = np.concatenate([self.R_task.apply(v[:3]), self.R_task.apply(v[3:])])  # {T} -> base
         self.robot.speedL(v.tolist(), self.p.speedl_accel, 0.0)
         self.robot.waitPeriod(t0)
         return s
@@ -157,9 +181,10 @@ class ControlLoop:
     def move_to(self, target_pose, speed_mm_s: float, accel_mm_s2: float | None = None,
                 tol_mm: float = 0.02, tol_deg: float = 0.05, timeout_s: float = 5.0,
                 stop_if: Callable[[Sample], bool] | None = None) -> Sample:
-        """Straight-line move (trapezoidal speed, rotation interpolated) with feedback on the error."""
+        """Straight-line move to ``target_pose`` (in {T}; trapezoidal speed, rotation interpolated) with
+        feedback on the error."""
         accel = (accel_mm_s2 or self.p.free_accel_mm_s2) / 1000.0
-        start = self.robot.getActualTCPPose()
+        start = self.pose()
         p0, p1 = np.asarray(start[:3]), np.asarray(target_pose[:3], float)
         R0, R1 = pose_R(start), pose_R(target_pose)
         dR = (R1 * R0.inv()).as_rotvec()

@@ -31,7 +31,7 @@ class SixPhaseParams(StrictModel):
     approach_clearance_mm: float = Field(15.0, gt=0, le=200, description="height above parts for free moves")
     free_speed_mm_s: float = Field(400.0, gt=0, le=1000, description="TCP speed of free-space moves")
     free_accel_mm_s2: float = Field(4000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
-    free_rot_speed_deg_s: float = Field(150.0, gt=0, le=180, description="tool rotation speed of free moves")
+    free_rot_speed_deg_s: float = Field(120.0, gt=0, le=180, description="tool rotation speed of free moves")
     free_rot_accel_deg_s2: float = Field(1000.0, gt=0, le=10000, description="tool rotation acceleration of free moves")
     speedl_accel: float = Field(25.0, gt=0, le=100, description="acceleration limit passed with each speedL "
                                 "(m/s², the robot's own limit on the commanded velocity change)")
@@ -62,12 +62,15 @@ class SixPhaseParams(StrictModel):
                               "is not the one of a proper insertion (position error)")
     phase_timeout_s: float = Field(0.8, gt=0, le=30, description="timeout of each contact phase")
     # --- phase II
+    probe_directions_deg: list[float] = Field(
+        [0.0, 90.0, 180.0, 270.0], min_length=2, max_length=12,
+        description="tool-frame sides the probes tilt down (0/180: about ∓y, 90/270: about ±x)")
     probe_tilt_deg: float = Field(3.0, gt=0, le=10, description="tilt of the probe (as taught, Fig. 6)")
     probe_force_n: float = Field(5.0, gt=0, le=50, description="axial force held while probing (as taught)")
     probe_torque_point_tcp_mm: tuple[float, float, float] | None = Field(
         None, description="point (TCP frame, mm) about which the probe torque is given to the regressor; "
         "default the sensor origin, as `pipeline teach` records it on the cell")
-    probe_settle_s: float = Field(0.03, ge=0, le=1, description="settle time at each probe before averaging")
+    probe_settle_s: float = Field(0.015, ge=0, le=1, description="settle time at each probe before averaging")
     probe_average_s: float = Field(0.01, ge=0.002, le=1, description="averaging window of each probe wrench")
     theta_std_max_deg: float = Field(10.0, gt=0, le=180, description="max predictive std accepted for θ")
     theta_spread_max_deg: float = Field(
@@ -77,10 +80,12 @@ class SixPhaseParams(StrictModel):
     # --- phases III-V
     hover_mm: float = Field(0.3, ge=0, le=5, description="lift above the contact before rotating and tilting")
     rotate_horn_theta: bool = Field(
-        False, description="physically turn the horn by θ (mod 180°) about its axis in phase II and back in "
-        "phase V; off: phases III-IV act along the θ direction directly (same motion for a round horn, no wrist "
-        "time, dispensing kept)")
-    rotate_speed_deg_s: float = Field(180.0, gt=0, le=360, description="phase II rotation speed about z")
+        True, description="phase II turns the horn about its axis (by at most 90°) so the tool axis "
+        "`slide_axis_tool_deg` is parallel to OO', phase V turns it back (dispensing kept)")
+    slide_axis_tool_deg: float = Field(
+        90.0, description="tool-frame direction put along OO' by the phase II turn (paper: 0, the horn's x; "
+        "90 keeps this gripper's fingers, on tool ±x, on the tilt axis so they stay clear of the face)")
+    rotate_speed_deg_s: float = Field(120.0, gt=0, le=360, description="phase II rotation speed about z")
     delta_deg: float = Field(6.0, gt=0, le=30, description="phase III tilt δ about the horn's y axis")
     tilt_speed_deg_s: float = Field(120.0, gt=0, le=1000, description="tilt/untilt speed (phases III and V)")
     align_speed_deg_s: float = Field(40.0, gt=0, le=500, description="phase V untilt speed")
@@ -89,6 +94,7 @@ class SixPhaseParams(StrictModel):
     press_force_n: float = Field(2.0, gt=0, le=50, description="axial force held while sliding (phase IV)")
     slide_speed_mm_s: float = Field(10.0, gt=0, le=100, description="phase IV slide speed towards the hole axis")
     wall_force_n: float = Field(2.0, gt=0, le=50, description="phase IV exit: force from the inside face")
+    min_slide_mm: float = Field(0.1, ge=0, le=5, description="phase IV travel before a wall force counts")
     max_slide_mm: float = Field(2.5, gt=0, le=20, description="phase IV travel limit")
     align_tol_deg: float = Field(0.5, gt=0, le=10, description="phase V exit / success: horn to housing axis error")
     # --- phase VI

@@ -42,12 +42,12 @@ class PhaseError(RuntimeError):
 
 def axial_force_n(s: Sample) -> float:
     """Upward contact force on the horn (N): the housing pushing back along base +z."""
-    return float(s.w_base[2])
+    return float(s.w[2])
 
 
 def cop_offset_mm(s: Sample) -> np.ndarray:
     """Centre of pressure of an axial contact in base xy relative to the TCP (mm)."""
-    F, T = s.w_base[:3], s.w_base[3:]
+    F, T = s.w[:3], s.w[3:]
     fz = F[2] if abs(F[2]) > 1e-6 else 1e-6
     # T = r × F with F ≈ (0, 0, fz): T_x = r_y fz, T_y = -r_x fz
     return np.array([-T[1] / fz, T[0] / fz]) * 1000.0
@@ -91,9 +91,9 @@ class Phases:
         w_desired = np.asarray(w_desired, float)
 
         def cmd(s: Sample) -> np.ndarray:
-            v = v_nominal + adm.step(s.w_base - w_desired, axes)
+            v = v_nominal + adm.step(s.w - w_desired, axes)
             for i in range(3):
-                if axes[i] and w_desired[i] != 0.0 and s.w_base[i] * np.sign(w_desired[i]) < 0.5 * abs(w_desired[i]):
+                if axes[i] and w_desired[i] != 0.0 and s.w[i] * np.sign(w_desired[i]) < 0.5 * abs(w_desired[i]):
                     v[i] -= np.sign(w_desired[i]) * seek
             if pivot_m is not None:
                 v[:3] = v[:3] + np.cross(v_nominal[3:], np.asarray(s.pose[:3]) - pivot_m)
@@ -129,7 +129,7 @@ class Phases:
         n = max(2, int(round(p.contact_settle_s / self.loop.dt)))
         hold = [self.loop.cycle(cmd_hold) for cmd_hold in [self._force_mode(np.zeros(6), np.zeros(6), XY)] * n]
         s = hold[-1]
-        w_mean = np.mean([h.w_base for h in hold[n // 2:]], axis=0)
+        w_mean = np.mean([h.w for h in hold[n // 2:]], axis=0)
         s_mean = Sample(s.t_s, s.pose, w_mean, s.w_sensor)
         depth_mm = float((c_m[2] - s.pose[2]) * 1000.0)
         cop = cop_offset_mm(s_mean)
@@ -140,79 +140,101 @@ class Phases:
         return {**info, "z_contact_m": float(s.pose[2]), "wrench": w_mean}
 
     # ---------------------------------------------------------------- phase II
-    def probe(self, phi_deg: float, tilt_deg: float) -> np.ndarray:
-        """One taught-style contact (Fig. 6): tilt the horn by ``tilt_deg`` about the tool axis
-        (−sin φ, cos φ, 0) so the rim on the φ side goes down onto the housing face, hold the axial
-        force at ``probe_force_n``, and average the wrench over ``probe_average_s``. Returns (6,) in
-        the sensor frame, torque about ``probe_torque_point_tcp_mm``. Ends flat again."""
+    def probe(self, psi_deg: float, tilt_deg: float, R_flat: Rotation) -> tuple[np.ndarray, np.ndarray]:
+        """One point contact (Fig. 6): tilt the horn by ``tilt_deg`` from ``R_flat`` so its rim on the
+        tool-frame side ``psi_deg`` goes down, hold the axial force at ``probe_force_n`` and average
+        over ``probe_average_s``. Returns W (6,) in the sensor frame, torque about
+        ``probe_torque_point_tcp_mm`` (as taught), and the contact point P = (−T_y/F_z, T_x/F_z) in the
+        tool xy plane (mm, about the horn's bottom centre; eq. 3). Stays tilted."""
         p = self.p
         loop = self.loop
-        R0 = pose_R(loop.robot.getActualTCPPose())
-        phi = np.deg2rad(phi_deg)
-        # in the tool frame (z down) a rotation about (−sin φ, cos φ, 0) raises the φ rim: use the opposite
-        axis_tool = np.array([np.sin(phi), -np.cos(phi), 0.0])
-        R = R0 * Rotation.from_rotvec(axis_tool * np.deg2rad(tilt_deg))
+        psi = np.deg2rad(psi_deg)
+        # in the tool frame (z down) a rotation about (sin ψ, −cos ψ, 0) lowers the rim at ψ
+        axis_tool = np.array([np.sin(psi), -np.cos(psi), 0.0])
+        R = R_flat * Rotation.from_rotvec(axis_tool * np.deg2rad(tilt_deg))
         w_d = np.array([0, 0, p.probe_force_n, 0, 0, 0])
-        self.rotate_to(R, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY)
+        self.rotate_to(R, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
         hold = self._force_mode(np.zeros(6), w_d, Z_ONLY)
         for _ in range(max(1, int(round(p.probe_settle_s / loop.dt)))):
             loop.cycle(hold)
-        acc = [self._to_sensor(loop.cycle(hold)) for _ in range(max(1, int(round(p.probe_average_s / loop.dt))))]
-        self.rotate_to(R0, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY)
-        return np.mean(acc, axis=0)
+        samples = [loop.cycle(hold) for _ in range(max(1, int(round(p.probe_average_s / loop.dt))))]
+        W = np.mean([self._to_sensor(s) for s in samples], axis=0)
+        tool = np.mean([self._to_tool(s) for s in samples], axis=0)
+        fz = tool[2] if abs(tool[2]) > 1e-3 else -1e-3
+        P = np.array([-tool[4] / fz, tool[3] / fz]) * 1000.0
+        self.last_probe_z_mm = float(np.mean([s.pose[2] for s in samples]) * 1000.0)
+        return W, P
+
+    def _to_tool(self, s: Sample) -> np.ndarray:
+        R = pose_R(s.pose)
+        return np.concatenate([R.inv().apply(s.w[:3]), R.inv().apply(s.w[3:])])
 
     def _to_sensor(self, s: Sample) -> np.ndarray:
         """Compensated contact wrench in the sensor (tool) axes, torque about the point the regressor
         was taught with (``probe_torque_point_tcp_mm``; default the sensor origin)."""
-        R = pose_R(s.pose)
-        F = R.inv().apply(s.w_base[:3])
-        T_tcp = R.inv().apply(s.w_base[3:])
+        w = self._to_tool(s)
+        F, T_tcp = w[:3], w[3:]
         ref = (-self.loop.tcp_in_s if self.p.probe_torque_point_tcp_mm is None
                else np.asarray(self.p.probe_torque_point_tcp_mm, float) / 1000.0)
         return np.concatenate([F, T_tcp - np.cross(ref, F)])
 
-    def estimate_theta(self, model, contact: dict) -> dict:
-        """(II) θ from the regressor, with its uncertainty; re-probe when uncertain, fail if still so.
+    def estimate_theta(self, model) -> dict:
+        """(II) θ from the regressor over point-contact probes, with its uncertainty.
 
-        The flat contact's centre of pressure gives φ (the rim side resting on the face), which picks
-        the probe's tilt direction, and θ_cop = φ + 180° (pressure sits opposite the hole), a physical
-        cross-check: the prediction is accepted only if its std is under ``theta_std_max_deg`` and it
-        agrees with θ_cop within ``theta_spread_max_deg``.
+        The horn is tilted in turn towards each of ``probe_directions_deg`` (tool frame: tilts about ±x
+        and ±y). Where the rim meets the housing face the contact is a point P_k; where it would dip
+        into the hole the contact moves to the supported side. The regressor maps each W_k to θ_k;
+        θ is their circular mean weighted by |P_k| (and 1/std² when the regressor gives a std). A
+        physical check follows eq. (1): OP_1 + ... + OP_k is antiparallel to OO'. The prediction is
+        used only if its std is under ``theta_std_max_deg`` and it agrees with the check within
+        ``theta_spread_max_deg``; otherwise the horn is re-probed with a larger tilt, then the phase fails.
         """
         p = self.p
         log = self._begin("II")
-        R = pose_R(self.loop.robot.getActualTCPPose())
-        cop_tool = R.inv().apply([*np.asarray(contact["cop_offset_mm"], float), 0.0])
-        phi = float(np.rad2deg(np.arctan2(cop_tool[1], cop_tool[0])))
-        theta_cop = (phi + 180.0) % 360.0
+        R_flat = pose_R(self.loop.pose())
         tries = []
         for attempt in range(p.max_reprobes + 1):
             tilt = p.probe_tilt_deg * (1.0 + 0.5 * attempt)
-            W = self.probe(phi, tilt)[None, :]
+            rows, pts, zs = [], [], []
+            for psi in p.probe_directions_deg:
+                W, P = self.probe(psi, tilt, R_flat)
+                rows.append(W)
+                pts.append(P)
+                zs.append(self.last_probe_z_mm)
+            self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=np.array([0, 0, p.probe_force_n, 0, 0, 0]),
+                           axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
+            W, P = np.asarray(rows), np.asarray(pts)
             theta, std = model.predict(W)
-            th = float((float(np.asarray(theta).ravel()[0]) + p.theta_offset_deg) % 360.0)
-            sd = float(np.asarray(std).ravel()[0])
-            disagree = float(abs((th - theta_cop + 180.0) % 360.0 - 180.0))
-            ok = disagree <= p.theta_spread_max_deg and (not np.isfinite(sd) or sd <= p.theta_std_max_deg)
-            tries.append({"theta_deg": th, "std_deg": sd, "theta_cop_deg": theta_cop, "disagree_deg": disagree,
-                          "tilt_deg": tilt, "wrench": W[0].round(4).tolist()})
+            theta = (np.asarray(theta, float).ravel() + p.theta_offset_deg) % 360.0
+            std = np.asarray(std, float).ravel()
+            mag = np.linalg.norm(P, axis=1)
+            has_std = bool(np.all(np.isfinite(std)))
+            w = mag / np.maximum(std, 0.5) ** 2 if has_std else mag
+            z = np.sum(w * np.exp(1j * np.deg2rad(theta)))
+            th = float(np.rad2deg(np.angle(z)) % 360.0)
+            sd = float(np.sqrt(np.sum(w**2 * std**2)) / np.sum(w)) if has_std else float("nan")
+            S = P.sum(axis=0)
+            th_phys = float(np.rad2deg(np.arctan2(-S[1], -S[0])) % 360.0)
+            disagree = float(abs((th - th_phys + 180.0) % 360.0 - 180.0))
+            ok = disagree <= p.theta_spread_max_deg and (not has_std or sd <= p.theta_std_max_deg)
+            tries.append({"theta_deg": th, "std_deg": sd, "theta_contact_deg": th_phys, "disagree_deg": disagree,
+                          "tilt_deg": tilt, "per_probe_deg": theta.round(2).tolist(),
+                          "contact_points_mm": P.round(3).tolist(), "probe_z_mm": np.round(zs, 4).tolist()})
             if ok:
-                self._end(log, theta_deg=th, std_deg=sd, theta_cop_deg=theta_cop, reprobes=attempt)
+                self._end(log, theta_deg=th, std_deg=sd, theta_contact_deg=th_phys, reprobes=attempt)
                 return tries[-1] | {"attempts": tries}
-            if np.isfinite(sd) and sd <= p.theta_std_max_deg and attempt == p.max_reprobes:
-                break
         self._end(log, uncertain=True, attempts=tries)
         last = tries[-1]
-        raise PhaseError("II", f"θ uncertain after {len(tries)} probe(s): predicted {last['theta_deg']:.1f}° "
-                         f"± {last['std_deg']:.1f}° (max {p.theta_std_max_deg}°), contact says "
-                         f"{theta_cop:.1f}° (max disagreement {p.theta_spread_max_deg}°)")
+        raise PhaseError("II", f"θ uncertain after {len(tries)} probe set(s): predicted {last['theta_deg']:.1f}° "
+                         f"± {last['std_deg']:.1f}° (max {p.theta_std_max_deg}°), contact points say "
+                         f"{last['theta_contact_deg']:.1f}° (max disagreement {p.theta_spread_max_deg}°)")
 
     def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0,
                   tol_deg: float = 0.05, settle_s: float = 0.1, pivot_m: np.ndarray | None = None) -> float:
         """Rotate about the TCP to ``R_target`` (optionally lifting), with admittance on ``axes``; then
         correct the remaining error until it is under ``tol_deg`` or ``settle_s`` ran out. Returns the error."""
         loop = self.loop
-        pose = loop.robot.getActualTCPPose()
+        pose = loop.pose()
         dR = (R_target * pose_R(pose).inv()).as_rotvec()
         ang = float(np.linalg.norm(dR))
         n = max(1, int(np.ceil(max(ang / np.deg2rad(speed_deg_s), lift_mm / 1000.0 / 0.02) / loop.dt)))
@@ -226,7 +248,7 @@ class Phases:
 
         def correct(s: Sample) -> np.ndarray:
             e = (R_target * pose_R(s.pose).inv()).as_rotvec()
-            return np.concatenate([np.zeros(3), 25.0 * e]) + adm.step(s.w_base - w_d, axes)
+            return np.concatenate([np.zeros(3), 25.0 * e]) + adm.step(s.w - w_d, axes)
 
         err = 180.0
         for _ in range(max(1, int(round(settle_s / loop.dt)))):
@@ -239,13 +261,13 @@ class Phases:
     def rotate_theta(self, theta_deg: float) -> np.ndarray:
         """(II, motion) lift ``hover_mm`` and rotate θ about the horn axis so its x axis is parallel to OO'.
         Returns u, the unit direction O→O' in the base frame."""
-        R = pose_R(self.loop.robot.getActualTCPPose())
+        R = pose_R(self.loop.pose())
         u3 = R.apply([np.cos(np.deg2rad(theta_deg)), np.sin(np.deg2rad(theta_deg)), 0.0])
         u = np.array([u3[0], u3[1], 0.0])
         u /= max(np.linalg.norm(u), 1e-9)
         log = self._begin("II-rotate")
         # x parallel to OO' (either sense: the smaller turn); III-IV work along u either way
-        turn = (theta_deg + 90.0) % 180.0 - 90.0 if self.p.rotate_horn_theta else 0.0
+        turn = ((theta_deg - self.p.slide_axis_tool_deg + 90.0) % 180.0 - 90.0) if self.p.rotate_horn_theta else 0.0
         R_target = R * Rotation.from_euler("z", np.deg2rad(turn))  # about the tool's own z
         self.rotate_to(R_target, self.p.rotate_speed_deg_s, lift_mm=self.p.hover_mm)
         self._end(log, turn_deg=turn)
@@ -255,7 +277,7 @@ class Phases:
     def tilt(self, u: np.ndarray) -> Rotation:
         """(III) tilt δ about the horn's y axis so the rim on the O' side dips into the hole."""
         log = self._begin("III")
-        R = pose_R(self.loop.robot.getActualTCPPose())
+        R = pose_R(self.loop.pose())
         k = np.cross(EZ, u)  # a rotation about ez × u lowers the point at +u
         R_t = Rotation.from_rotvec(k * np.deg2rad(self.p.delta_deg)) * R
         self.rotate_to(R_t, self.p.tilt_speed_deg_s)
@@ -270,13 +292,16 @@ class Phases:
         log = self._begin("IV")
         loop = self.loop
         v = np.concatenate([u * p.slide_speed_mm_s / 1000.0, np.zeros(3)])
-        cmd = self._force_mode(v, np.array([0, 0, p.press_force_n, 0, 0, 0]), Z_ONLY)
-        p0 = np.asarray(loop.robot.getActualTCPPose()[:3])
+        # compliant across u and along z: a θ that is a little off is corrected by the hole's wall
+        cmd = self._force_mode(v, np.array([0, 0, p.press_force_n, 0, 0, 0]), XYZ)
+        p0 = np.asarray(loop.pose()[:3])
         timeout = p.phase_timeout_s + p.max_slide_mm / p.slide_speed_mm_s
+        hits = 0
         for _ in range(self._max_cycles(timeout)):
             s = loop.cycle(cmd)
             travel = float((np.asarray(s.pose[:3]) - p0) @ u * 1000.0)
-            if -float(s.w_base[:3] @ u) >= p.wall_force_n and travel > 0.05:
+            hits = hits + 1 if -float(s.w[:3] @ u) >= p.wall_force_n and travel >= p.min_slide_mm else 0
+            if hits >= 3:  # three cycles in a row: the inside face, not a transient
                 self._end(log, travel_mm=travel)
                 return {"travel_mm": travel}
             if travel > p.max_slide_mm:
@@ -290,11 +315,11 @@ class Phases:
         p = self.p
         log = self._begin("V")
         w_d = np.array([0, 0, p.press_force_n, 0, 0, 0])
-        pose = self.loop.robot.getActualTCPPose()
+        pose = self.loop.pose()
         r_m = self.ctx.variant.horn.diameter_mm / 2000.0
         pivot = np.asarray(pose[:3]) + pose_R(pose).apply(pose_R(pose).inv().apply(u) * r_m)
         self.rotate_to(R_axis, p.align_speed_deg_s, w_d=w_d, axes=XYZ, pivot_m=pivot)
-        R = pose_R(self.loop.robot.getActualTCPPose())
+        R = pose_R(self.loop.pose())
         err = float(np.rad2deg(np.arccos(np.clip(R.apply([0, 0, 1.0]) @ R_axis.apply([0, 0, 1.0]), -1, 1))))
         if err > p.align_tol_deg:
             raise PhaseError("V", f"axis error {err:.2f}° after alignment (max {p.align_tol_deg}°)")

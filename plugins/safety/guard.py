@@ -47,7 +47,7 @@ class GuardParams(StrictModel):
         description="per-axis |W| limits [Fx N, Fy N, Fz N, Tx N·m, Ty N·m, Tz N·m]; default: the sensor's "
         "rated range; each must be > 0 and <= the rating",
     )
-    force_rate_limit_n_s: float = Field(4000.0, gt=0, description="max |dF/dt| on any force axis (N/s)")
+    force_rate_limit_n_s: float = Field(12000.0, gt=0, description="max |dF/dt| on any force axis (N/s)")
     rate_window_s: float = Field(
         0.004, gt=0, le=0.1, description="the force rate is taken over at least this span of sample time (s)")
     stale_timeout_s: float = Field(

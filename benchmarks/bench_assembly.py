@@ -1,0 +1,210 @@
+"""Assembly benchmark (issue 6): seeded randomised insertions in the MuJoCo cell, and injected faults.
+
+    OMP_NUM_THREADS=1 python -m benchmarks.bench_assembly [--trials 200] [--faults 10] [--json OUT]
+
+Each nominal trial builds the simulated cell with its own seed (left or right housing, the paper's
+Pose 0/1/2 preset, housing perturbation), gives the executor the true housing pose spoiled by a
+scanner error drawn uniformly from ±1.0 mm in x, y and ±2° in yaw, and runs ``six_phase`` with the
+shipped θ model under the ``wrench_guard``. The scan itself is not simulated per trial (its robot
+time, scan length / axis speed, is added to the cycle time; matching is issue 4's benchmark).
+
+Baseline in the same process, on the same trials: a blind insertion (phase I straight into phase VI
+at the matched pose, no θ correction), i.e. what the cell does without the force strategy.
+
+Faults (each in ``--faults`` trials): jammed housing (hole blocked 0.5 mm down), misplaced housing
+(4 mm off), force spike (+80 N for one sample), sensor dropout (stream stops advancing), a NaN
+sample, lost sensor connection. Each must end in a protective stop, and the true wrench must stay
+under the sensor's overload limit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline_core.artifacts import Match, PartPoses
+from pipeline_core.engine import BackendContext, RunContext
+from pipeline_core.errors import InfrastructureError, SafetyStop, StageFailed
+from pipeline_core.interfaces import ForceTorqueSensor
+from pipeline_core.variant import Variant
+
+RECIPES = Path(__file__).resolve().parent.parent / "recipes"
+FAULTS = ("jammed", "misplaced", "spike", "dropout", "nan", "lost")
+
+
+class FaultySensor(ForceTorqueSensor):
+    """The simulated Gamma with one injected fault; also tracks the true peak wrench."""
+
+    def __init__(self, inner, robot, fault: str | None, t_fault_s: float):
+        self.inner, self.robot, self.fault, self.t_fault = inner, robot, fault, t_fault_s
+        self.rated_range, self.overload_range = inner.rated_range, inner.overload_range
+        self.true_peak = np.zeros(6)
+        self.frozen = None
+        self.fired = False
+
+    def bias(self):
+        self.inner.bias()
+
+    def read(self):
+        s = self.inner.read()
+        self.true_peak = np.maximum(self.true_peak, np.abs(self.robot.world.wrench_sensor_frame()))
+        if self.fault is None or self.robot.robot_time_s() < self.t_fault:
+            return s
+        if self.fault == "spike" and not self.fired:
+            self.fired = True
+            w = s.wrench.copy()
+            w[2] -= 80.0
+            return dataclasses.replace(s, wrench=w)
+        if self.fault == "nan" and not self.fired:
+            self.fired = True
+            w = s.wrench.copy()
+            w[3] = np.nan
+            return dataclasses.replace(s, wrench=w)
+        if self.fault == "dropout":
+            self.frozen = self.frozen or s
+            return self.frozen
+        if self.fault == "lost":
+            raise InfrastructureError("Net F/T 127.0.0.1:49152: no RDT packet for 0.1 s")
+        return s
+
+
+def _model(side: str):
+    from earphone_plugins.learning.methods import load_predictor
+
+    return load_predictor(RECIPES / "models" / f"{side}_adaboost_gpr.npz")
+
+
+def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: dict | None = None,
+          out_dir: Path = Path("/tmp/bench_assembly")) -> dict:
+    """One insertion. Returns success, cycle time (robot s), safety events, peak forces."""
+    from earphone_plugins.assembly.executor import SixPhaseExecutor
+    from earphone_plugins.assembly.params import SixPhaseParams
+    from earphone_plugins.safety.guard import GuardParams, WrenchGuard
+    from earphone_plugins.sim import backends
+    from earphone_plugins.sim.params import SimGammaParams, SimLaserParams, SimUR5Params
+
+    rng = np.random.default_rng([seed, 6])
+    side = ("left", "right")[seed % 2]
+    variant = Variant(side=side)
+    sim_variant = variant
+    if fault == "jammed":  # the hole is blocked 0.5 mm below its opening
+        sim_variant = variant.model_copy(update={"housing": variant.housing.model_copy(update={"hole_depth_mm": 0.5})})
+    rp = SimUR5Params(housing_pose=("pose0", "pose1", "pose2")[int(rng.integers(3))], perturb_xy_mm=1.0,
+                      perturb_yaw_deg=3.0)
+    fp = SimGammaParams()
+    with contextlib.ExitStack() as stack:
+        bctx = BackendContext(seed, RECIPES, sim_variant, stack, backend_params={"robot": rp, "ft_sensor": fp})
+        robot = backends.make_robot(rp, bctx)
+        stack.callback(robot.close)
+        truth = robot.world.truth()
+        t_fault = float(rng.uniform(0.3, 1.3))
+        sensor = FaultySensor(backends.make_ft_sensor(fp, bctx), robot, fault if fault != "jammed" else None,
+                              t_fault)
+        loaded = SimpleNamespace(recipe=SimpleNamespace(variant=variant))
+        ctx = RunContext(loaded, out_dir / f"trial{seed}", seed, {"robot": robot, "ft_sensor": sensor})
+        ctx.guard = WrenchGuard(GuardParams(wrench_limits=[60, 60, 60, 3, 3, 3]), robot, sensor, ctx.state)
+        T_h = truth["T_base_housing_mm"][side]
+        err = np.eye(4)
+        dxy = rng.uniform(-1.0, 1.0, 2)
+        if fault == "misplaced":
+            dxy = 4.0 * dxy / np.linalg.norm(dxy)
+        err[:3, :3] = Rotation.from_euler("z", rng.uniform(-2.0, 2.0), degrees=True).as_matrix()
+        err[:2, 3] = dxy
+        T_matched = T_h.copy()
+        T_matched[:3, :3] = T_h[:3, :3] @ err[:3, :3]
+        T_matched[:2, 3] += dxy  # base-frame position error, as a miscalibrated scanner gives
+        poses = PartPoses({f"{side}_housing": Match(f"{side}_housing", T_matched, 0.95),
+                           "horn": Match("horn", truth["T_base_horn_mm"], 0.95)},
+                          horn_dispensing_deg=truth["horn_dispensing_deg_in_horn"])
+        models = models if models is not None else {}
+        if side not in models:
+            models[side] = _model(side)
+        ctx.artifacts.update({"poses": poses, "theta_model": models[side]})
+        laser = SimLaserParams()
+        scan_s = laser.scan_length_mm / laser.scan_speed_mm_s
+        params = SixPhaseParams(cop_tol_mm=1e3, seat_tol_mm=3.0) if blind else SixPhaseParams()
+        t0 = robot.robot_time_s()
+        outcome, reason = "ok", ""
+        wall = time.perf_counter()
+        try:
+            SixPhaseExecutor(params, ctx).run(ctx)
+        except SafetyStop as exc:
+            outcome, reason = "stop", f"{exc.event.get('rule')}: {exc.event.get('detail')}"
+        except StageFailed as exc:
+            outcome, reason = "failed", exc.reason
+        wall = time.perf_counter() - wall
+        asm = ctx.artifacts.get("assembly")
+        cycle = None
+        if ctx.state.cycle_end_s is not None and outcome == "ok":
+            cycle = scan_s + ctx.state.cycle_end_s - t0
+        truth_end = robot.world.truth()
+        hole_ok = None
+        if outcome == "ok":  # truth check: the horn sits in the true hole, not only where the executor thinks
+            d = truth_end["T_base_horn_mm"][:3, 3] - T_h[:3, 3]
+            hole_ok = bool(np.linalg.norm(d[:2]) < 0.3 and abs(d[2] + variant.housing.hole_depth_mm) < 0.3)
+        return {"seed": seed, "side": side, "fault": fault, "blind": blind, "outcome": outcome, "reason": reason,
+                "success": outcome == "ok" and bool(hole_ok), "cycle_s": cycle, "wall_s": wall,
+                "events": [e.get("rule") for e in ctx.state.safety_events],
+                "stopped": robot.isProtectiveStopped(), "robot_stop": getattr(robot, "protective_stop_reason", None),
+                "theta_deg": ctx.state.theta_deg,
+                "peak_force_n": None if asm is None else asm.peak_force_n,
+                "true_peak": sensor.true_peak.tolist(),
+                "over_overload": bool(np.any(sensor.true_peak >= np.asarray(sensor.overload_range))),
+                "error_mm": dxy.tolist(), "phases": ctx.state.phases}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--faults", type=int, default=10, help="trials per injected fault")
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    models: dict = {}
+    t_all = time.perf_counter()
+    nominal = [trial(a.seed + k, models=models) for k in range(a.trials)]
+    blind = [trial(a.seed + k, blind=True, models=models) for k in range(a.trials)]
+    faults = {f: [trial(a.seed + 10_000 + 100 * i + k, fault=f, models=models) for k in range(a.faults)]
+              for i, f in enumerate(FAULTS)}
+    ok = [r for r in nominal if r["success"]]
+    cycles = np.array([r["cycle_s"] for r in ok]) if ok else np.array([np.nan])
+    rate = len(ok) / len(nominal)
+    rate_blind = sum(r["success"] for r in blind) / len(blind)
+    false_stops = sum(1 for r in nominal if r["outcome"] == "stop" and r["events"]
+                      and r["events"][0] not in ("phase_failed", "seat_check"))
+    rows = [("success rate", f"{rate:.3f}", ">= 0.99", f"{rate_blind:.3f}",
+             f"{rate / rate_blind:.1f}x" if rate_blind else "inf"),
+            ("median cycle time (robot s)", f"{np.median(cycles):.3f}", "<= 2.0", "", ""),
+            ("max cycle time (robot s)", f"{np.max(cycles):.3f}", "<= 3.0", "", ""),
+            ("false safety stops (guard rules)", str(false_stops), "0", "", "")]
+    for f, rs in faults.items():
+        stopped = sum(1 for r in rs if r["outcome"] == "stop" and r["stopped"])
+        over = sum(r["over_overload"] for r in rs)
+        rows.append((f"fault {f}: protective stops", f"{stopped}/{len(rs)}", "100%", "", ""))
+        rows.append((f"fault {f}: over overload limit", str(over), "0", "", ""))
+    print(f"assembly benchmark: {a.trials} nominal trials (+ {a.trials} blind baseline), "
+          f"{a.faults} per fault, {time.perf_counter() - t_all:.0f} s wall")
+    w = max(len(r[0]) for r in rows)
+    print(f"{'figure':<{w}}  {'value':>10}  {'target':>8}  {'blind baseline':>14}  {'ratio':>6}")
+    for r in rows:
+        print(f"{r[0]:<{w}}  {r[1]:>10}  {r[2]:>8}  {r[3]:>14}  {r[4]:>6}")
+    fails = [r for r in nominal if not r["success"]]
+    for r in fails[:10]:
+        print(f"  nominal failure seed {r['seed']} ({r['side']}, error {np.round(r['error_mm'], 2).tolist()} mm): "
+              f"{r['outcome']}: {r['reason'][:140]}")
+    out = {"nominal": nominal, "blind": blind, "faults": faults, "rows": rows}
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=1, default=str))
+    return out
+
+
+if __name__ == "__main__":
+    main()

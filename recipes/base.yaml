@@ -1,0 +1,34 @@
+# Shared base of the two assembly recipes (issue 6): scan -> match -> theta model -> six phases.
+# Not run on its own (it has no side); see left_housing.yaml and right_housing.yaml.
+#   pipeline run recipes/left_housing.yaml
+#   pipeline run recipes/right_housing.yaml
+# The scanner's calibration error (cell.robot.params.scanner_calibration_error) is the
+# paper's "position error caused by the 3D sensor": the matched hole is off by about 0.6 mm,
+# so phase I lands on the rim and phases II-V correct it (docs/assembly.md).
+schema_version: 1
+name: base
+seed: 11
+variant:
+  name: default
+  side: left
+cell:
+  robot:
+    plugin: sim_ur5
+    params:
+      housing_pose: pose0
+      perturb_xy_mm: 0.5
+      perturb_yaw_deg: 2.0
+      scanner_calibration_error: [0.45, -0.35, 0.0, 0.0, 0.0, 0.3]   # mm, mm, mm, deg, deg, deg
+  ft_sensor:
+    plugin: sim_gamma
+  line_scanner:
+    plugin: sim_laser
+guard:
+  plugin: wrench_guard
+  params:
+    wrench_limits: [60, 60, 60, 3, 3, 3]   # N, N, N, N·m, N·m, N·m: tighter than the Gamma's rating
+stages:
+  - {kind: scanner, plugin: line_scan, name: scan}
+  - {kind: matcher, plugin: surface_match, name: match}
+  - {kind: regressor, plugin: contact_gpr, name: theta, params: {model: models/left_contact_gpr.npz}}
+  - {kind: phase_executor, plugin: six_phase, name: assemble}
