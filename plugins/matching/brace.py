@@ -49,17 +49,22 @@ def _fits(cluster: Cluster, model: SurfaceModel, area_tol: float) -> bool:
 def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], counts: dict[str, int],
                 seed: int, params: RegistrationParams | None = None, up: np.ndarray | None = None,
                 x_hint: np.ndarray | None = None, plane_clearance_mm: float = 0.4, area_tol: float = 0.35,
-                use_plane: bool = True, view_dir: np.ndarray | None = None) -> SceneMatch:
+                use_plane: bool = True, view_dir: np.ndarray | None = None,
+                max_points: int = 250_000) -> SceneMatch:
     """Find up to ``counts[g]`` instances of each model group ``g`` in ``points_mm``.
 
     A group is a list of models competing for the same clusters (the left and right housing:
     the better-scoring one names the instance). Clusters are assigned to the group whose
     footprint they fit; each instance takes the best-scoring remaining cluster. ``view_dir``
     (input frame): direction from the scene towards the scanner's camera, for the score.
+    Scans larger than ``max_points`` are thinned by a stride first: registration uses a few
+    thousand points per instance, and every pass over a million points costs milliseconds.
     """
     p = params or RegistrationParams()
     rng = np.random.default_rng(seed)
     t0 = time.process_time()
+    if len(points_mm) > max_points:  # a deterministic stride keeps the scan's even density
+        points_mm = points_mm[:: int(np.ceil(len(points_mm) / max_points))]
     if use_plane:
         T_in_P = fit_support_plane(points_mm, up, seed, x_hint=x_hint)
     else:  # no support plane: the frame's own z is "up", everything is one object layer

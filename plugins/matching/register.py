@@ -30,15 +30,16 @@ from .model import SurfaceModel
 class RegistrationParams:
     yaw_step_deg: float = 5.0
     coarse_points: int = 600
-    fine_points: int = 3000
+    search_points: int = 300  # of the coarse points, used by the yaw search
+    fine_points: int = 2000
     candidates: int = 2  # per model
     candidate_separation_deg: float = 20.0
     #: (inlier radius mm, iterations) on the coarse points with grid look-ups, for every candidate
-    wide_scales: tuple[tuple[float, int], ...] = ((1.5, 5), (0.6, 3))
+    wide_scales: tuple[tuple[float, int], ...] = ((1.5, 4), (0.6, 3))
     #: (inlier radius mm, iterations, use fine points) with exact closest points, for the winner
     fine_scales: tuple[tuple[float, int, bool], ...] = ((0.4, 8, False), (0.25, 5, True))
     support_mm: float = 0.25
-    score_points: int = 12000
+    score_points: int = 8000
     crease_fraction: float = 0.5
     coarse_cap_mm: float = 1.5
     #: unit vector (plane frame {P}) from the surface towards the scanner's camera, if known
@@ -211,13 +212,15 @@ def match_cluster(models: list[SurfaceModel], scene_P: np.ndarray, rng: np.rando
     from .scene import subsample
 
     coarse_P = subsample(scene_P, p.coarse_points, rng)
+    # subsample() keeps scan order, so a prefix would be one side of the part: take a stride
+    search_P = coarse_P[:: max(1, len(coarse_P) // p.search_points)]
     fine_P = subsample(scene_P, p.fine_points, rng)
     # scores look for support among up to ``score_points`` scene points (dense enough that every
     # visible model sample has a neighbour within support_mm)
     tree = cKDTree(subsample(scene_P, p.score_points, rng)) if len(scene_P) > len(fine_P) else cKDTree(fine_P)
     trials: list[Registration] = []
     for model in models:
-        for cost, T0 in coarse_yaw_search(model, coarse_P, p):
+        for cost, T0 in coarse_yaw_search(model, search_P, p):
             reg = refine(model, coarse_P, fine_P, T0, p, tree, stage="wide")
             reg.coarse_cost = cost
             trials.append(reg)

@@ -32,7 +32,7 @@ class SurfaceMatchParams(StrictModel):
                                       "removed")
     yaw_step_deg: float = Field(5.0, gt=0, le=45, description="coarse yaw search step")
     coarse_points: int = Field(600, ge=50, le=20000, description="points per instance in the coarse stages")
-    fine_points: int = Field(3000, ge=100, le=100000, description="points per instance in the final ICP stage")
+    fine_points: int = Field(2000, ge=100, le=100000, description="points per instance in the final ICP stage")
     support_mm: float = Field(0.25, gt=0, le=5, description="score: a model sample counts as seen when a "
                               "scene point lies this close")
 
