@@ -24,7 +24,7 @@ def test_reads_tool_gravity_within_2_percent_in_two_orientations():
         assert np.linalg.norm(F[:2]) < 0.02 * m * G
     # torque of the tilted tool's weight about the sensor: r_com x F, lever along the tool axis
     w = ft.read().wrench
-    com = np.array([0, 0, (world.p.gripper_length_mm - world.variant.horn.height_mm - 1.0) / 2000.0])
+    com = np.array([0, 0, world.p.gripper_com_mm / 1000.0])
     expected_T = np.cross(com, w[:3])
     assert np.allclose(w[3:], expected_T, atol=0.02 * np.linalg.norm(expected_T) + 1e-6)
 

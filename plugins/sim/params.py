@@ -76,6 +76,7 @@ class SimUR5Params(StrictModel):
     ft_sensor_height_mm: float = Field(33.3, gt=0, description="Gamma SI-130-10 thickness: flange to sensor tool face")
     gripper_length_mm: float = Field(60.0, gt=0, description="sensor tool face to the TCP (the grasped horn's bottom)")
     gripper_mass_kg: float = Field(0.35, gt=0, description="mass below the sensor's tool face (adapter + gripper)")
+    gripper_com_mm: float = Field(30.0, ge=0, description="its centre of mass on the tool axis below the sensor face")
     grasp_tolerance_mm: float = Field(1.5, gt=0, description="horn must be this close to the grasp pose to be gripped")
     grasp_solimp: tuple[float, float, float, float, float] = Field(
         (0.9999, 0.9999, 0.001, 0.5, 2.0), description="solimp of the gripper-horn weld (near 1: a firm grip)")

@@ -117,7 +117,7 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout) -> str:
     horn_h = variant.horn.height_mm * MM
     r_horn = variant.horn.diameter_mm / 2 * MM
     palm_len = L - horn_h - 1.0 * MM
-    ET.SubElement(grip, "inertial", pos=_f([0, 0, palm_len / 2]), mass=_f(p.gripper_mass_kg),
+    ET.SubElement(grip, "inertial", pos=_f([0, 0, p.gripper_com_mm * MM]), mass=_f(p.gripper_mass_kg),
                   diaginertia=_f([p.gripper_mass_kg * 4e-4] * 3))
     ET.SubElement(grip, "geom", {"class": "part"}, name="palm", type="box",
                   size=_f([max(r_horn + 3 * MM, 0.012), 0.01, palm_len / 2]), pos=_f([0, 0, palm_len / 2]))
