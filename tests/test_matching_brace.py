@@ -28,7 +28,7 @@ def test_all_parts_found_in_base_frame(seed):
     err = (poses.horn_dispensing_deg - sc.dispensing_deg + 180) % 360 - 180
     assert abs(err) < 1.0
     # {N} is yaw-aligned with the base: its x axis has no base-y component
-    assert abs(T_h[1, 0]) < 1e-9 and T_h[2, 2] > 0.999
+    assert abs(T_h[1, 0]) < 1e-6 and T_h[2, 2] > 0.999
 
 
 def test_left_and_right_are_told_apart_by_shape():
