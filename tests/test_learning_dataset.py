@@ -67,6 +67,16 @@ def test_malformed_dataset_names_row_and_column(tmp_path, case):
     assert words in issue.message, str(issue)
 
 
+@pytest.mark.parametrize("case", ["nan", "torque_in_Nmm", "short_row", "wrong_header"])
+def test_malformed_dataset_exits_2_through_the_cli(tmp_path, case):
+    lines, line, col, field, words = CASES[case]
+    path = _write(tmp_path, lines)
+    out = tmp_path / "m.npz"
+    r = CliRunner().invoke(cli, ["train", "--data", str(path), "--method", "svr", "--out", str(out)])
+    assert r.exit_code == 2 and not out.exists()
+    assert f"{path}:{line}:{col}:" in r.output and words in r.output and "Traceback" not in r.output
+
+
 def test_radians_column_is_rejected_with_its_column(tmp_path):
     rows = [HEADER] + [f"1.0,0.1,-5.0,0.001,-0.02,0.0,{t:.4f}" for t in np.linspace(0, 6.2, 10)]
     path = _write(tmp_path, rows)

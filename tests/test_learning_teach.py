@@ -152,3 +152,27 @@ def test_bad_sensor_stream_ends_in_a_protective_stop(cell, fault, rule):
         teach(robot, _Faulty(b["ft_sensor"], after=20, fault=fault), T_H, TeachParams(n_points=2, spacing_deg=90))
     assert ei.value.event["rule"] == rule and ei.value.event["phase"] == "teach"
     assert robot.isProtectiveStopped()
+
+
+def test_teach_command_end_to_end(tmp_path, cell):
+    from click.testing import CliRunner
+
+    from pipeline_core.cli import cli
+
+    loaded, _, T_H, T_N = cell
+    out = tmp_path / "cli.csv"
+    r = CliRunner().invoke(cli, ["teach", loaded.path, "--out", str(out), "--pose", "0",
+                                 "--housing-pose", _pose_arg(T_H), "--horn-pose", _pose_arg(T_N),
+                                 "--teach", "n_points=3", "--teach", "spacing_deg=120"])
+    assert r.exit_code == 0, r.output
+    assert "wrote 3 contacts" in r.output and len(load_dataset(out)) == 3
+    r = CliRunner().invoke(cli, ["teach", loaded.path, "--out", str(tmp_path / "x.csv"), "--teach", "tilt_deg=90"])
+    assert r.exit_code == 2 and "tilt_deg" in r.output and not (tmp_path / "x.csv").exists()
+
+
+def test_freedrive_names_are_ur_rtde_names():
+    rtde_control = pytest.importorskip("rtde_control")
+    from pipeline_core.interfaces import RobotBackend
+
+    for name in ("teachMode", "endTeachMode"):
+        assert hasattr(RobotBackend, name) and hasattr(rtde_control.RTDEControlInterface, name)
