@@ -159,14 +159,18 @@ def sharp_edge_points(mesh: TriMesh, angle_deg: float = 30.0, step_mm: float = 0
 CREASE_RADIUS_MM = 0.5
 
 
-def _near_crease(mesh: TriMesh, grid_pts: np.ndarray) -> np.ndarray:
+def _near_crease(mesh: TriMesh, grid_pts: np.ndarray, surface_dist_mm: np.ndarray) -> np.ndarray:
+    """Voxels within CREASE_RADIUS_MM of a sharp edge (only those near the surface can be)."""
     from scipy.spatial import cKDTree
 
+    out = np.zeros(len(grid_pts), bool)
     creases = sharp_edge_points(mesh)
-    if len(creases) == 0:
-        return np.zeros(len(grid_pts), bool)
-    d, _ = cKDTree(creases).query(grid_pts, k=1, distance_upper_bound=CREASE_RADIUS_MM)
-    return np.isfinite(d)
+    band = np.flatnonzero(surface_dist_mm < CREASE_RADIUS_MM)
+    if len(creases) == 0 or len(band) == 0:
+        return out
+    d, _ = cKDTree(creases).query(grid_pts[band], k=1, distance_upper_bound=CREASE_RADIUS_MM)
+    out[band] = np.isfinite(d)
+    return out
 
 
 def _raycasting_scene(mesh: TriMesh):
@@ -234,7 +238,7 @@ def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: 
         closest_grid_mm=closest.reshape(tuple(dims) + (3,)).astype(np.float32),
         normal_grid=cp["primitive_normals"].numpy().reshape(tuple(dims) + (3,)).astype(np.float32),
         edge_grid=_on_edge(pts, closest, cp["primitive_normals"].numpy()).reshape(tuple(dims)),
-        near_crease_grid=_near_crease(mesh, pts).reshape(tuple(dims)),
+        near_crease_grid=_near_crease(mesh, pts, dist.ravel()).reshape(tuple(dims)),
     )
     model._scene = scene
     return model

@@ -120,7 +120,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
         lo, hi = np.array(p.roi_base_mm[0::2]), np.array(p.roi_base_mm[1::2])
         pts = pts[np.all((b >= lo) & (b <= hi), axis=1)]
     if len(pts) < 100:
-        raise StageFailed(f"scan has {len(pts)} valid points{' inside roi_base_mm' if p.roi_base_mm else ''}: "
+        raise StageFailed(f"surface_match: scan has {len(pts)} valid points{' inside roi_base_mm' if p.roi_base_mm else ''}: "
                           "nothing to match")
     rp = RegistrationParams(yaw_step_deg=p.yaw_step_deg, coarse_points=p.coarse_points,
                             fine_points=p.fine_points, support_mm=p.support_mm)
