@@ -109,3 +109,70 @@ def test_roi_excludes_parts():
     poses, _ = match_brace(sc.scan, models(), SurfaceMatchParams(roi_base_mm=roi, required=["right_housing"]),
                            "right", 0)
     assert set(poses.matches) == {"right_housing"}
+
+
+def _plain_block(size_mm=16.0, height_mm=5.0) -> "TriMesh":
+    """A square block, symmetric under 90 deg turns: every yaw k*90 deg fits equally well."""
+    from earphone_plugins.parts import TriMesh
+
+    a, h = size_mm / 2, height_mm
+    v = np.array([[x, y, z] for x in (-a, a) for y in (-a, a) for z in (-h, 0.0)])
+    f = [(0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3), (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5),
+         (0, 4, 5), (0, 5, 1), (2, 3, 7), (2, 7, 6)]
+    return TriMesh(v, np.array(f))
+
+
+def _scan_of(meshes, seed=0):
+    from earphone_plugins.matching.synthetic import default_T_base_scanner, scan_meshes
+    from earphone_plugins.parts import TriMesh
+    from matching_helpers import TEST_SCAN
+
+    plane = TriMesh(np.array([[400, -160, 15.0], [500, -160, 15], [500, -80, 15], [400, -80, 15]]),
+                    np.array([[0, 1, 2], [0, 2, 3]]))
+    T_bs = default_T_base_scanner()
+    scan = scan_meshes([plane, *meshes], T_bs, np.random.default_rng(seed), x_range_mm=(-25, 35),
+                       y_range_mm=(-18, 18), **TEST_SCAN)
+    return scan, T_bs
+
+
+def _pose(yaw_deg, xyz=(450.0, -120.0, 20.0)):
+    T = np.eye(4)
+    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = xyz
+    return T
+
+
+def test_symmetric_part_is_reported_ambiguous():
+    from earphone_plugins.matching.brace import match_scene
+    from earphone_plugins.matching.model import build_model
+
+    block = _plain_block()
+    scan, T_bs = _scan_of([block.transformed(_pose(20.0))])
+    res = match_scene(scan.points_scanner_mm, {"b": [build_model(block, "block")]}, {"b": 1}, seed=0,
+                      up=T_bs[:3, :3].T @ [0, 0, 1.0])
+    inst = res.instances[0]
+    assert inst.score > 0.9
+    assert inst.ambiguity > 0.985  # a 90-deg turn scores alike: reported, not hidden
+    # the housing's tab breaks the symmetry
+    m = models()["left_housing"]
+    scan, T_bs = _scan_of([m.mesh.transformed(_pose(20.0, (450.0, -120.0, 21.0)))])
+    res = match_scene(scan.points_scanner_mm, {"h": [m]}, {"h": 1}, seed=0, up=T_bs[:3, :3].T @ [0, 0, 1.0])
+    assert res.instances[0].ambiguity < 0.95
+
+
+def test_model_from_a_reference_scan():
+    from earphone_plugins.matching.brace import match_scene
+    from earphone_plugins.matching.model import model_from_reference_scan
+
+    mesh = models()["left_housing"].mesh
+    T1, T2 = _pose(-35.0, (452.0, -118.0, 21.0)), _pose(100.0, (447.0, -121.0, 21.0))
+    ref, T_bs = _scan_of([mesh.transformed(T1)], seed=1)
+    model, T_S1_model = model_from_reference_scan(ref.points_scanner_mm, "ref")
+    T_part_model = np.linalg.inv(np.linalg.inv(T_bs) @ T1) @ T_S1_model
+    scan, _ = _scan_of([mesh.transformed(T2)], seed=2)
+    res = match_scene(scan.points_scanner_mm, {"r": [model]}, {"r": 1}, seed=0, up=T_bs[:3, :3].T @ [0, 0, 1.0])
+    assert res.instances and res.instances[0].score > 0.8
+    T_S2_part = res.instances[0].T_in_part @ np.linalg.inv(T_part_model)
+    dt, dr = pose_error(T_bs @ T_S2_part, T2)
+    assert dt < 0.15 and dr < 0.5, (dt, dr)

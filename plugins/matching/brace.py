@@ -119,7 +119,7 @@ def split_by_height(cluster: Cluster, model: SurfaceModel, area_tol: float, inde
     """
     if cluster.footprint_area_mm2 <= model.footprint_area_mm2 * (1 + area_tol):
         return None
-    z_model = model.top_points_mm[:, 2] - model.mesh.vertices_mm[:, 2].min()
+    z_model = model.top_points_mm[:, 2] - model.base_z_mm
     for h in np.arange(step_mm, 0.8 * model.height_mm, step_mm):
         area_model = float((z_model > h).sum() * model.top_spacing_mm**2)
         if area_model <= 0:

@@ -36,7 +36,8 @@ class SurfaceModel:
     top_points_mm: np.ndarray  # (M, 3) surface seen from +z, on a regular xy grid
     top_spacing_mm: float
     footprint_area_mm2: float
-    height_mm: float  # extent along z of the visible surface
+    height_mm: float  # height of the visible surface above the part's support (base_z_mm)
+    base_z_mm: float  # z (part frame) where the part rests on its support
     grid_origin_mm: np.ndarray
     grid_mm: float
     distance_grid_mm: np.ndarray  # (nx, ny, nz) float32 unsigned distance to the surface
@@ -199,8 +200,11 @@ def check_mesh(mesh: TriMesh, source: str) -> None:
         raise UserInputError(f"{source}: mesh has zero surface area (degenerate triangles only)")
 
 
-def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: float = 0.25) -> SurfaceModel:
-    """Prepare ``mesh`` (mm, part frame) for matching. Takes ~0.1-0.3 s; done once per model."""
+def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: float = 0.25,
+                base_z_mm: float | None = None) -> SurfaceModel:
+    """Prepare ``mesh`` (mm, part frame) for matching; ~0.5-1 s, done once per model (cached).
+
+    ``base_z_mm``: where the part rests on its support (default: the mesh's lowest z)."""
     import open3d as o3d
 
     check_mesh(mesh, name)
@@ -233,7 +237,9 @@ def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: 
     dist = np.linalg.norm(closest - pts, axis=1).reshape(tuple(dims))
     model = SurfaceModel(
         name=name, mesh=mesh, top_points_mm=top, top_spacing_mm=top_spacing_mm,
-        footprint_area_mm2=float(ok.sum() * top_spacing_mm**2), height_mm=float(top[:, 2].max() - lo[2]),
+        footprint_area_mm2=float(ok.sum() * top_spacing_mm**2),
+        height_mm=float(top[:, 2].max() - (lo[2] if base_z_mm is None else base_z_mm)),
+        base_z_mm=float(lo[2] if base_z_mm is None else base_z_mm),
         grid_origin_mm=g0, grid_mm=grid_mm, distance_grid_mm=dist.astype(np.float32),
         closest_grid_mm=closest.reshape(tuple(dims) + (3,)).astype(np.float32),
         normal_grid=cp["primitive_normals"].numpy().reshape(tuple(dims) + (3,)).astype(np.float32),
@@ -292,7 +298,7 @@ def mirrored_model(model: SurfaceModel, name: str) -> SurfaceModel:
     M = np.diag([-1.0, 1.0, 1.0, 1.0])
     mesh = model.mesh.transformed(M)
     mesh.faces = mesh.faces[:, ::-1].copy()
-    return build_model(mesh, name, model.top_spacing_mm, model.grid_mm)
+    return build_model(mesh, name, model.top_spacing_mm, model.grid_mm, model.base_z_mm)
 
 
 def model_from_reference_scan(points_mm: np.ndarray, name: str = "reference", max_edge_mm: float = 0.6,
@@ -323,4 +329,4 @@ def model_from_reference_scan(points_mm: np.ndarray, name: str = "reference", ma
     mesh = TriMesh(part, f.astype(np.int64))
     T_P_model = np.eye(4)
     T_P_model[:2, 3] = c
-    return build_model(mesh, name), T_in_P @ T_P_model
+    return build_model(mesh, name, base_z_mm=0.0), T_in_P @ T_P_model
