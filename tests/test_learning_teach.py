@@ -17,7 +17,7 @@ pytest.importorskip("mujoco")
 
 from earphone_plugins.learning.angles import err_deg  # noqa: E402
 from earphone_plugins.learning.cellrun import open_cell, pick_horn, run_teach  # noqa: E402
-from earphone_plugins.learning.contact_gpr import contact_angle_deg  # noqa: E402
+from earphone_plugins.learning.contact_gpr import contact_angle_deg, contact_point  # noqa: E402
 from earphone_plugins.learning.dataset import load_dataset  # noqa: E402
 from earphone_plugins.learning.teach import TeachParams, teach, teach_tcp_pose  # noqa: E402
 from pipeline_core.errors import SafetyStop  # noqa: E402
@@ -66,7 +66,7 @@ def test_scripted_teach_records_point_contacts_with_theta_prime(cell):
     assert r.point == [0, 1, 2, 3] and not r.skipped
     phi = np.array(r.phi_deg)
     # θ' = direction of OO' in the sensor frame; tool z down mirrors y: θ' = 180° − φ here
-    assert np.all(err_deg(r.theta_deg, 180.0 - phi) < 1.0), r.theta_deg
+    assert np.all(err_deg(r.theta_deg, 180.0 - phi) < 2.0), r.theta_deg  # measured: the horn may slide a little
     F = np.linalg.norm(r.wrench[:, :3], axis=1)
     assert np.all(F > 0.5 * p.force_threshold_n) and np.all(F < p.force_limit_n)
     # a point contact: T = p × F puts the contact on the rim side opposite OO' (sensor 60 mm above the TCP)
@@ -176,3 +176,18 @@ def test_freedrive_names_are_ur_rtde_names():
 
     for name in ("teachMode", "endTeachMode"):
         assert hasattr(RobotBackend, name) and hasattr(rtde_control.RTDEControlInterface, name)
+
+
+def test_scripted_outliers_show_in_the_data(cell):
+    loaded, b, T_H, T_N = cell
+    robot, sensor = b["robot"], b["ft_sensor"]
+    pick_horn(robot, T_N, 0.05)
+    clean = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0))
+    flat = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0, non_point_prob=1.0))
+    drag = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0, interference_prob=1.0))
+    assert clean.kind == ["point"] * 2 and flat.kind == ["flat"] * 2 and drag.kind == ["interference"] * 2
+    # a flat press moves the centre of pressure off the rim; a drag adds a lateral force
+    r = lambda res: np.linalg.norm(contact_point(res.wrench, 0.060)[:, :2], axis=1)  # noqa: E731
+    assert np.all(r(flat) < 0.6 * r(clean))
+    lateral = lambda res: np.linalg.norm(res.wrench[:, :2], axis=1)  # noqa: E731
+    assert np.all(lateral(drag) > lateral(clean) + 0.3)

@@ -76,10 +76,10 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
     base = loaded.recipe.seed if seed is None else seed
     sets = []
     for pose, n, spacing, name, k in plan:
-        # the contact model's outlier rates: line contacts become flat presses here
+        # the contact model's outlier rates: line contacts become flat presses, interferences drags
         spec = DEFAULT_POSES[pose]
-        tp = TeachParams(n_points=n, spacing_deg=spacing, seed=_seed(base, k),
-                         non_point_prob=min(1.0, spec.p_line + spec.p_interference))
+        tp = TeachParams(n_points=n, spacing_deg=spacing, seed=_seed(base, k), non_point_prob=spec.p_line,
+                         interference_prob=spec.p_interference)
         sets_ = [*(overrides or []), f"cell.robot.params.housing_pose=pose{pose}"]
         sets_ += [f"seed={seed}"] if seed is not None else []
         posed = load_recipe(loaded.path, get_plugins().registry, sets_)

@@ -19,11 +19,14 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
      (a combination of tilts about ±x and ±y) so the rim on the φ side is lowest;
   2. tare the sensor there, out of contact: device bias, then the mean of ``tare_samples``
      free samples is subtracted as well (a device bias takes one noisy sample);
-  3. descend along −z_H with speedL at ``approach_speed_mm_s`` until |F| ≥ ``force_threshold_n``
-     (fixed-rate initPeriod/waitPeriod loop), stop, average ``settle_samples`` samples;
+  3. descend along −z_H with speedL at ``approach_speed_mm_s`` until a touch (``touch_force_n``),
+     then at ``press_speed_mm_s`` until |F| ≥ ``force_threshold_n`` (fixed-rate initPeriod/waitPeriod
+     loop); hold |F| at the threshold with an admittance on z_H
+     (speedL ∝ force error) and average ``settle_samples`` samples while holding;
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
-A fraction ``non_point_prob`` of points is pressed flat instead (seeded): a non-point contact,
-the outlier the paper reports, so scripted data carry it as taught data do.
+A fraction ``non_point_prob`` of points is pressed flat instead (seeded): a non-point contact; a
+fraction ``interference_prob`` is dragged sideways while recorded: an interference. These are
+the outliers the paper reports, so scripted data carry them as taught data do.
 Operator (hardware): per point the operator guides the robot in freedrive (``teachMode``) into
 point contact and confirms at a prompt; W and θ' are recorded the same way.
 Safety: a sensor status word, overload flag, non-finite value, a stream that stops advancing,
@@ -53,11 +56,17 @@ class TeachParams(StrictModel):
     tilt_deg: float = Field(3.0, gt=0, le=15, description="tilt of the horn into point contact")
     hover_mm: float = Field(3.0, gt=0, le=50, description="start height of the horn's bottom above the top face")
     approach_speed_mm_s: float = Field(2.0, gt=0, le=20, description="descent speed")
+    touch_force_n: float = Field(0.5, gt=0, le=20, description="|F| at which the descent slows to press_speed_mm_s")
+    press_speed_mm_s: float = Field(0.3, gt=0, le=20, description="speed from the touch to the force threshold")
     max_travel_mm: float = Field(8.0, gt=0, le=50, description="descent without contact before a point is skipped")
     force_threshold_n: float = Field(5.0, gt=0, le=100, description="|F| that ends the descent")
     force_limit_n: float = Field(30.0, gt=0, le=300, description="|F| that triggers a protective stop")
     tare_samples: int = Field(50, ge=1, le=5000, description="free-space samples averaged after the sensor bias: "
                                                           "their mean (the bias' own noise) is subtracted too")
+    hold_settle_samples: int = Field(50, ge=0, le=5000, description="periods the force is held at the threshold "
+                                     "before averaging starts")
+    hold_gain_mm_s_per_n: float = Field(1.0, gt=0, le=20, description="admittance of the hold: speed along -z_H "
+                                        "per newton of force error")
     settle_samples: int = Field(50, ge=1, le=5000, description="samples averaged for W once stopped (the torque of a 5 N rim contact is a few resolution steps)")
     stale_periods: int = Field(50, ge=1, description="periods without a new sensor sample before a stop")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
@@ -65,7 +74,10 @@ class TeachParams(StrictModel):
     sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
     non_point_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that a point is pressed "
                                   "with the horn flat (tilt ~0): a non-point contact, the paper's outlier")
-    seed: int = Field(0, description="seed of the scripted non-point contacts")
+    interference_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that the horn is dragged "
+                                     "sideways while its wrench is recorded: an interference, the paper's other outlier")
+    interference_speed_mm_s: float = Field(1.0, gt=0, le=10, description="speed of that sideways drag")
+    seed: int = Field(0, description="seed of the scripted non-point contacts and interferences")
 
 
 @dataclass
@@ -76,7 +88,7 @@ class TeachResult:
     phi_deg: list[float]
     skipped: list[dict] = field(default_factory=list)
     tare: list[dict] = field(default_factory=list)
-    kind: list[str] = field(default_factory=list)  # point / flat (scripted non-point) / operator
+    kind: list[str] = field(default_factory=list)  # point / flat / interference (scripted) / operator
 
 
 # --------------------------------------------------------------------------- geometry
@@ -185,21 +197,47 @@ class _Watch:
 
 
 def _descend(robot, watch: _Watch, T_base_H: np.ndarray, p: TeachParams) -> bool:
-    """speedL along −z_H until |F| ≥ threshold; False if ``max_travel_mm`` passes first."""
-    v = -T_base_H[:3, 2] * p.approach_speed_mm_s / 1e3
-    xd = [*v.tolist(), 0.0, 0.0, 0.0]
+    """speedL along −z_H at ``approach_speed_mm_s`` until |F| ≥ ``touch_force_n``, then at
+    ``press_speed_mm_s`` until |F| ≥ ``force_threshold_n`` (a stiff flat contact would overshoot at
+    the approach speed). False if ``max_travel_mm`` passes without contact."""
+    axis = -T_base_H[:3, 2]
     dt = float(getattr(robot, "control_period_s", 0.002))
     n_max = int(np.ceil(p.max_travel_mm / p.approach_speed_mm_s / dt))
-    for _ in range(n_max):
+    speed, limit = p.approach_speed_mm_s, min(p.touch_force_n, p.force_threshold_n)
+    for _ in range(n_max + int(np.ceil(1.0 / p.press_speed_mm_s / dt))):
         t = robot.initPeriod()
-        robot.speedL(xd, 0.5, 0.0)
+        robot.speedL([*(axis * speed / 1e3).tolist(), 0.0, 0.0, 0.0], 0.5, 0.0)
         w = watch.read()
         robot.waitPeriod(t)
-        if np.linalg.norm(w[:3]) >= p.force_threshold_n:
-            robot.stopL(10.0)
-            return True
+        if np.linalg.norm(w[:3]) >= limit:
+            if limit >= p.force_threshold_n:
+                robot.stopL(10.0)
+                return True
+            speed, limit = p.press_speed_mm_s, p.force_threshold_n
     robot.stopL(10.0)
     return False
+
+
+def _press_hold(robot, watch: _Watch, T_base_H: np.ndarray, p: TeachParams,
+                drag: np.ndarray | None = None) -> np.ndarray:
+    """Hold |F| at ``force_threshold_n`` with an admittance on z_H (speedL ∝ force error) for
+    ``hold_settle_samples`` periods, then average ``settle_samples`` samples while still holding —
+    the wrench of a contact pressed at the taught force, as phase II's probe does. ``drag`` (m/s,
+    base) adds a sideways motion while averaging: an interference."""
+    axis = -T_base_H[:3, 2]
+    vmax = p.approach_speed_mm_s / 1e3
+    acc = []
+    for k in range(p.hold_settle_samples + p.settle_samples):
+        t = robot.initPeriod()
+        w = watch.read()
+        v = float(np.clip(p.hold_gain_mm_s_per_n / 1e3 * (p.force_threshold_n - np.linalg.norm(w[:3])), -vmax, vmax))
+        lin = axis * v + (drag if drag is not None and k >= p.hold_settle_samples else 0.0)
+        robot.speedL([*np.asarray(lin).tolist(), 0.0, 0.0, 0.0], 0.5, 0.0)
+        robot.waitPeriod(t)
+        if k >= p.hold_settle_samples:
+            acc.append(w)
+    robot.stopL(10.0)
+    return np.mean(acc, axis=0)
 
 
 def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "scripted",
@@ -231,7 +269,12 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
                 robot.moveL(hover, p.move_speed_m_s, 0.5)
                 _tick(progress, k, p.n_points)
                 continue
-            w = watch.hold(p.settle_samples) - offset
+            drag = None
+            if p.interference_prob > 0 and rng.random() < p.interference_prob:
+                a = rng.uniform(0, 2 * np.pi)
+                drag = T_base_H[:3, :3] @ np.array([np.cos(a), np.sin(a), 0.0]) * p.interference_speed_mm_s / 1e3
+                kind = "interference"
+            w = _press_hold(robot, watch, T_base_H, pk, drag) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
         else:
