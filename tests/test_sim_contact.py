@@ -22,10 +22,13 @@ def _lateral_push(robot, ft, force_n, duration_s):
     return ft.read().wrench
 
 
-@pytest.mark.parametrize("hole_mm", [10.1, 10.06])
-def test_penetration_stays_under_10_percent_of_the_clearance(hole_mm):
+TIGHT = {"timestep_s": 0.001, "contact_solref": (0.002, 1.0)}  # docs/simulation.md, "Tight clearances"
+
+
+@pytest.mark.parametrize("hole_mm, tuning", [(10.1, {}), (10.06, TIGHT), (10.04, TIGHT)])
+def test_penetration_stays_under_10_percent_of_the_clearance(hole_mm, tuning):
     v = Variant(housing={"hole_diameter_mm": hole_mm})
-    world, robot, ft = make_cell(variant=v, ft=QUIET_FT)
+    world, robot, ft = make_cell(variant=v, ft=QUIET_FT, **tuning)
     pick_horn(world, robot)
     c = over_housing(world, robot, "left")
     ft.bias()

@@ -25,6 +25,7 @@ class SimGamma(ForceTorqueSensor):
         self.rated_range = tuple(float(v) for v in params.sensing_range)
         self._rng = stream_rng(world.seed, "sim.ft_sensor")
         self._res = np.array(params.resolution, float)
+        self._inv_res = 1.0 / self._res
         self._range = np.array(params.sensing_range, float)
         self._noise = np.array(params.noise_std, float)
         self._drift = np.array(params.bias_drift_per_sqrt_s, float)
@@ -45,13 +46,13 @@ class SimGamma(ForceTorqueSensor):
             lost = self._rng.random() < self.p.packet_loss_prob if self.p.packet_loss_prob > 0 else False
             self._seq += n_new + (1 if lost else 0)
             self._t_last += n_new * dt_s
-        true = self.world.wrench_sensor_frame()
-        w = true + self._bias + self._noise * self._gauss()
-        over = np.abs(w) > self._range
-        overload = bool(over.any())
+        w = self.world.wrench_sensor_frame()
+        w += self._bias
+        w += self._noise * self._gauss()
+        overload = bool((np.abs(w) > self._range).any())
         if overload:
             w = np.clip(w, -self._range, self._range)
-        w = np.round(w / self._res) * self._res
+        w = np.round(w * self._inv_res) * self._res
         return self._seq, t, w, overload
 
     def _gauss(self) -> np.ndarray:

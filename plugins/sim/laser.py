@@ -102,7 +102,8 @@ class SimLaser(LineScanner):
         if p.noise_z_mm > 0:
             z = z + rng.standard_normal(len(z)) * p.noise_z_mm
         z = np.round(z / p.resolution_z_mm) * p.resolution_z_mm
-        x = (d1[px, 0] / d1[px, 2]) * (z + p.fan_apex_mm)
+        slope = d1[:, 0] / d1[:, 2]
+        x = slope[px] * (z + p.fan_apex_mm)
         points = np.column_stack([x, y.astype(np.float64), z])
         profiles = np.full(n_prof * n_px, np.nan)
         profiles[idx] = z

@@ -28,13 +28,13 @@ class SimUR5Params(StrictModel):
     """The simulated robot AND the simulated world it lives in (brace, housings, nest, scanner mount)."""
 
     # --- world / physics
-    timestep_s: float = Field(0.001, gt=0, le=0.005, description="MuJoCo timestep")
+    timestep_s: float = Field(0.002, gt=0, le=0.005, description="MuJoCo timestep (one step per 2 ms control period)")
     control_period_s: float = Field(0.002, gt=0, le=0.02, description="robot control period (500 Hz e-Series)")
     friction: Vec3 = Field((0.3, 0.005, 0.0001), description="sliding, torsional, rolling friction of the parts")
     contact_solref: tuple[float, float] = Field(
-        (0.002, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
+        (0.004, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
     contact_solimp: tuple[float, float, float, float, float] = Field(
-        (0.99, 0.995, 0.001, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
+        (0.999, 0.9995, 0.001, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
     multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
     hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
     # --- brace, housings, horn nest

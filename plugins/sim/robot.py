@@ -246,7 +246,7 @@ class SimUR5(RobotBackend):
         target = self._xd_target if self.world.time_s < self._speed_until_s else np.zeros(6)
         step = target - self._xd
         lim = self._speed_acc * dt
-        nrm = float(np.linalg.norm(step))
+        nrm = math.sqrt(float(step @ step))
         self._xd = target.copy() if nrm <= lim else self._xd + step * (lim / nrm)
         Jinv = self._jinv()
         qd = None if Jinv is None else Jinv @ self._xd
@@ -263,7 +263,7 @@ class SimUR5(RobotBackend):
 
     def _jinv(self) -> np.ndarray | None:
         """J^-1 at the commanded joints, recomputed when they moved > 1 mrad (speedL's velocity map)."""
-        if self._J_q is None or float(np.max(np.abs(self._q_cmd - self._J_q))) > 1e-3:
+        if self._J_q is None or float(np.abs(self._q_cmd - self._J_q).max()) > 1e-3:
             try:
                 self._J_inv = np.linalg.inv(self.world.tcp_jacobian())
             except np.linalg.LinAlgError:
@@ -306,7 +306,7 @@ class SimUR5(RobotBackend):
 
     # ------------------------------------------------------------------ receive
     def getActualTCPPose(self) -> list[float]:
-        return kin.T_to_pose(self.world.T_base_tcp())
+        return self.world.tcp_pose()
 
     def getActualQ(self) -> list[float]:
         return self.world.q().tolist()

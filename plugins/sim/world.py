@@ -78,6 +78,8 @@ class SimWorld:
         self._weld = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp")
         self._f_adr = m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ft_force")]
         self._t_adr = m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ft_torque")]
+        self._ft_idx = np.r_[self._f_adr:self._f_adr + 3, self._t_adr:self._t_adr + 3]
+        self._quat = np.zeros(4)
         q0 = np.array(params.q_home_rad, float)
         self.data.qpos[self._arm_qadr] = q0
         self.data.ctrl[:6] = q0
@@ -192,6 +194,18 @@ class SimWorld:
     def site_T(self, site: int) -> np.ndarray:
         return _T(self.data.site_xmat[site].reshape(3, 3), self.data.site_xpos[site])
 
+    def tcp_pose(self) -> list[float]:
+        """ur_rtde pose of the TCP (m, axis-angle), straight from MuJoCo's site (fast path)."""
+        q = self._quat
+        self._mj.mju_mat2Quat(q, self.data.site_xmat[self._tcp_site])
+        w, x, y, z = q.tolist()
+        if w < 0:
+            w, x, y, z = -w, -x, -y, -z
+        n = math.sqrt(x * x + y * y + z * z)
+        k = 2.0 * math.atan2(n, w) / n if n > 1e-12 else 2.0
+        p = self.data.site_xpos[self._tcp_site].tolist()
+        return [p[0], p[1], p[2], x * k, y * k, z * k]
+
     def T_base_tcp(self) -> np.ndarray:
         return self.site_T(self._tcp_site)
 
@@ -211,8 +225,7 @@ class SimWorld:
         MuJoCo's force/torque sensors give what the parent (flange) exerts on the gripper;
         a wrist sensor reports the load of the tool (gravity + contacts - inertia): the negative.
         """
-        s = self.data.sensordata
-        return -np.concatenate([s[self._f_adr:self._f_adr + 3], s[self._t_adr:self._t_adr + 3]])
+        return -self.data.sensordata[self._ft_idx]
 
     def wrench_base_at_tcp(self) -> np.ndarray:
         """The same wrench in base axes, torque about the TCP (like getActualTCPForce)."""
