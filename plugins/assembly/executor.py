@@ -136,9 +136,9 @@ class SixPhaseExecutor:
             meta["phase_II"] = {k: v for k, v in est.items() if k != "attempts"}
             meta["phase_II"]["attempts"] = len(est["attempts"])
             u = ph.rotate_theta(theta)
-            ph.tilt(u)
+            R_untilted = ph.tilt(u)
             meta["phase_IV"] = ph.slide(u)
-            meta["phase_V"] = ph.align(R_place, u)
+            meta["phase_V"] = ph.align(R_place, u, R_untilted)
         seat = ph.insert(origin, hole_depth)
         ctx.state.cycle_end_s = seat["t_seated_s"]
         # success check: depth, axes, peak force (all in {H})

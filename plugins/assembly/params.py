@@ -63,16 +63,23 @@ class SixPhaseParams(StrictModel):
     phase_timeout_s: float = Field(0.8, gt=0, le=30, description="timeout of each contact phase")
     # --- phase II
     probe_directions_deg: list[float] = Field(
-        [0.0, 90.0, 180.0, 270.0], min_length=2, max_length=12,
-        description="tool-frame sides the probes tilt down (0/180: about ∓y, 90/270: about ±x)")
+        [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0], min_length=3, max_length=24,
+        description="tool-frame sides the probes tilt down, equally spaced (0/180: about ∓y, 90/270: about ±x)")
+    probe_via_flat: bool = Field(True, description="return flat between probes (removes a bias in the sense of "
+                                 "travel round the rim)")
+    theta_std_unknown_deg: float = Field(20.0, gt=0, le=180, description="std assumed for a regressor that gives "
+                                         "none (svr)")
+    theta_contact_floor_deg: float = Field(3.0, ge=0, le=45, description="added to the contact estimate's std")
+    min_support_rise_mm: float = Field(0.03, ge=0, le=1, description="the TCP must rise this much more where the "
+                                       "rim rests than where it dips, else the contact shows no side (uncertain)")
     probe_tilt_deg: float = Field(3.0, gt=0, le=10, description="tilt of the probe (as taught, Fig. 6)")
     probe_force_n: float = Field(5.0, gt=0, le=50, description="axial force held while probing (as taught)")
     probe_torque_point_tcp_mm: tuple[float, float, float] | None = Field(
         None, description="point (TCP frame, mm) about which the probe torque is given to the regressor; "
         "default the sensor origin, as `pipeline teach` records it on the cell")
-    probe_settle_s: float = Field(0.015, ge=0, le=1, description="settle time at each probe before averaging")
+    probe_settle_s: float = Field(0.02, ge=0, le=1, description="settle time at each probe before averaging")
     probe_average_s: float = Field(0.01, ge=0.002, le=1, description="averaging window of each probe wrench")
-    theta_std_max_deg: float = Field(10.0, gt=0, le=180, description="max predictive std accepted for θ")
+    theta_std_max_deg: float = Field(30.0, gt=0, le=180, description="max predictive std accepted for θ")
     theta_spread_max_deg: float = Field(
         60.0, gt=0, le=180, description="max disagreement of the predicted θ with the contact's centre of pressure")
     max_reprobes: int = Field(1, ge=0, le=5, description="re-probes before an uncertain θ fails the phase")

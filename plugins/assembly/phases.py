@@ -179,55 +179,69 @@ class Phases:
         return np.concatenate([F, T_tcp - np.cross(ref, F)])
 
     def estimate_theta(self, model) -> dict:
-        """(II) θ from the regressor over point-contact probes, with its uncertainty.
+        """(II) θ from the contact wrenches, with its uncertainty.
 
-        The horn is tilted in turn towards each of ``probe_directions_deg`` (tool frame: tilts about ±x
-        and ±y). Where the rim meets the housing face the contact is a point P_k; where it would dip
-        into the hole the contact moves to the supported side. The regressor maps each W_k to θ_k;
-        θ is their circular mean weighted by |P_k| (and 1/std² when the regressor gives a std). A
-        physical check follows eq. (1): OP_1 + ... + OP_k is antiparallel to OO'. The prediction is
-        used only if its std is under ``theta_std_max_deg`` and it agrees with the check within
-        ``theta_spread_max_deg``; otherwise the horn is re-probed with a larger tilt, then the phase fails.
+        Probing (Fig. 6, "tilted slightly around its axes so that it is in point contact"): the horn,
+        pressed with ``probe_force_n``, is tilted by ``probe_tilt_deg`` in turn towards each side ψ_k
+        of ``probe_directions_deg`` (combinations of tilts about ±x and ±y). Where the rim at ψ rests on
+        the housing face the TCP must rise by about r·sin δ; where it would dip into the hole it rises
+        less. The rise z(ψ) is symmetric about the supported side φ, so the phase of its first
+        harmonic is φ, and θ_contact = φ + 180° (eq. 1-2: OP + OP' is antiparallel to OO').
+        A last probe tilts exactly towards φ — the taught contact of `pipeline teach` — and the
+        regressor maps its wrench to θ_regressor with its std. θ fuses the two by inverse variance; it
+        is used only if they agree within ``theta_spread_max_deg`` and the fused std is under
+        ``theta_std_max_deg``, else the horn is
+        re-probed with a larger tilt, then the phase fails.
         """
         p = self.p
         log = self._begin("II")
         R_flat = pose_R(self.loop.pose())
+        w_d = np.array([0, 0, p.probe_force_n, 0, 0, 0])
+        psi = np.deg2rad(np.asarray(p.probe_directions_deg, float))
         tries = []
         for attempt in range(p.max_reprobes + 1):
             tilt = p.probe_tilt_deg * (1.0 + 0.5 * attempt)
-            rows, pts, zs = [], [], []
-            for psi in p.probe_directions_deg:
-                W, P = self.probe(psi, tilt, R_flat)
-                rows.append(W)
-                pts.append(P)
-                zs.append(self.last_probe_z_mm)
-            self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=np.array([0, 0, p.probe_force_n, 0, 0, 0]),
-                           axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
-            W, P = np.asarray(rows), np.asarray(pts)
-            theta, std = model.predict(W)
-            theta = (np.asarray(theta, float).ravel() + p.theta_offset_deg) % 360.0
-            std = np.asarray(std, float).ravel()
-            mag = np.linalg.norm(P, axis=1)
-            has_std = bool(np.all(np.isfinite(std)))
-            w = mag / np.maximum(std, 0.5) ** 2 if has_std else mag
-            z = np.sum(w * np.exp(1j * np.deg2rad(theta)))
-            th = float(np.rad2deg(np.angle(z)) % 360.0)
-            sd = float(np.sqrt(np.sum(w**2 * std**2)) / np.sum(w)) if has_std else float("nan")
-            S = P.sum(axis=0)
-            th_phys = float(np.rad2deg(np.arctan2(-S[1], -S[0])) % 360.0)
-            disagree = float(abs((th - th_phys + 180.0) % 360.0 - 180.0))
-            ok = disagree <= p.theta_spread_max_deg and (not has_std or sd <= p.theta_std_max_deg)
-            tries.append({"theta_deg": th, "std_deg": sd, "theta_contact_deg": th_phys, "disagree_deg": disagree,
-                          "tilt_deg": tilt, "per_probe_deg": theta.round(2).tolist(),
-                          "contact_points_mm": P.round(3).tolist(), "probe_z_mm": np.round(zs, 4).tolist()})
+            zs = [0.0] * len(psi)
+            for k in range(len(psi)):
+                self.probe(p.probe_directions_deg[k], tilt, R_flat)
+                zs[k] = self.last_probe_z_mm
+                if p.probe_via_flat:  # each probe starts flat: no drift in the sense of travel round the rim
+                    self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.2, settle_s=0.01)
+            self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
+            z = np.asarray(zs)
+            h = np.sum((z - z.mean()) * np.exp(1j * psi))
+            phi = float(np.angle(h))
+            th_c = float((np.rad2deg(phi) + 180.0) % 360.0)
+            sd_c = _jackknife_phase_std_deg(z, psi) + p.theta_contact_floor_deg
+            # the taught contact: tilt towards the supported side's centre φ, rim on the face (Fig. 6)
+            W_phi, _ = self.probe(float(np.rad2deg(phi)), tilt, R_flat)
+            self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
+            theta, std = model.predict(np.asarray([W_phi]))
+            th_r = float((float(np.asarray(theta, float).ravel()[0]) + p.theta_offset_deg) % 360.0)
+            sd_r = float(np.asarray(std, float).ravel()[0])
+            if not np.isfinite(sd_r):
+                sd_r = p.theta_std_unknown_deg
+            disagree = float(abs((th_r - th_c + 180.0) % 360.0 - 180.0))
+            wr, wc = 1.0 / sd_r**2, 1.0 / sd_c**2
+            th = float(np.rad2deg(np.angle(wr * np.exp(1j * np.deg2rad(th_r)) + wc * np.exp(1j * np.deg2rad(th_c))))
+                       % 360.0)
+            sd = float(1.0 / np.sqrt(wr + wc))
+            rise = float(np.ptp(z))
+            ok = disagree <= p.theta_spread_max_deg and sd <= p.theta_std_max_deg and rise >= p.min_support_rise_mm
+            tries.append({"theta_deg": th, "std_deg": sd, "theta_regressor_deg": th_r, "std_regressor_deg": sd_r,
+                          "theta_contact_deg": th_c, "std_contact_deg": sd_c, "disagree_deg": disagree,
+                          "tilt_deg": tilt, "support_rise_mm": rise, "wrench_phi": np.round(W_phi, 4).tolist(),
+                          "probe_rise_mm": (z - z.min()).round(4).tolist()})
             if ok:
-                self._end(log, theta_deg=th, std_deg=sd, theta_contact_deg=th_phys, reprobes=attempt)
+                self._end(log, **tries[-1], reprobes=attempt)
                 return tries[-1] | {"attempts": tries}
         self._end(log, uncertain=True, attempts=tries)
         last = tries[-1]
-        raise PhaseError("II", f"θ uncertain after {len(tries)} probe set(s): predicted {last['theta_deg']:.1f}° "
-                         f"± {last['std_deg']:.1f}° (max {p.theta_std_max_deg}°), contact points say "
-                         f"{last['theta_contact_deg']:.1f}° (max disagreement {p.theta_spread_max_deg}°)")
+        raise PhaseError("II", f"θ uncertain after {len(tries)} probe set(s): regressor {last['theta_regressor_deg']:.1f}° "
+                         f"± {last['std_regressor_deg']:.1f}°, contact {last['theta_contact_deg']:.1f}° "
+                         f"± {last['std_contact_deg']:.1f}° (disagree {last['disagree_deg']:.1f}°, max "
+                         f"{p.theta_spread_max_deg}°; fused std max {p.theta_std_max_deg}°; support rise "
+                         f"{last['support_rise_mm']:.3f} mm, min {p.min_support_rise_mm} mm)")
 
     def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0,
                   tol_deg: float = 0.05, settle_s: float = 0.1, pivot_m: np.ndarray | None = None) -> float:
@@ -309,21 +323,26 @@ class Phases:
         raise PhaseError("IV", f"no inside face within {timeout:.2f} s")
 
     # ---------------------------------------------------------------- phase V
-    def align(self, R_axis: Rotation, u: np.ndarray) -> dict:
-        """(V) make the horn axis parallel to the housing axis (untilt, undo θ), compliant in x, y, z,
-        turning about the horn's leading rim point (inside the hole) so the trailing side swings in."""
+    def align(self, R_axis: Rotation, u: np.ndarray, R_untilted: Rotation) -> dict:
+        """(V) make the horn axis parallel to the housing axis: untilt (to ``R_untilted``) about the
+        horn's leading rim point, inside the hole, so the trailing side swings in, compliant in x, y, z;
+        then, if phase II turned the horn, turn it back about its own axis to ``R_axis`` (the bead's
+        side-rule orientation)."""
         p = self.p
         log = self._begin("V")
         w_d = np.array([0, 0, p.press_force_n, 0, 0, 0])
         pose = self.loop.pose()
         r_m = self.ctx.variant.horn.diameter_mm / 2000.0
-        pivot = np.asarray(pose[:3]) + pose_R(pose).apply(pose_R(pose).inv().apply(u) * r_m)
-        self.rotate_to(R_axis, p.align_speed_deg_s, w_d=w_d, axes=XYZ, pivot_m=pivot)
+        pivot = np.asarray(pose[:3]) + u * r_m
+        self.rotate_to(R_untilted, p.align_speed_deg_s, w_d=w_d, axes=XYZ, pivot_m=pivot, tol_deg=0.1)
+        turn = float(np.rad2deg(np.linalg.norm((R_axis * R_untilted.inv()).as_rotvec())))
+        if turn > 0.05:
+            self.rotate_to(R_axis, p.rotate_speed_deg_s, w_d=w_d, axes=XYZ, tol_deg=0.1)
         R = pose_R(self.loop.pose())
         err = float(np.rad2deg(np.arccos(np.clip(R.apply([0, 0, 1.0]) @ R_axis.apply([0, 0, 1.0]), -1, 1))))
         if err > p.align_tol_deg:
             raise PhaseError("V", f"axis error {err:.2f}° after alignment (max {p.align_tol_deg}°)")
-        self._end(log, axis_error_deg=err)
+        self._end(log, axis_error_deg=err, turn_back_deg=turn)
         return {"axis_error_deg": err}
 
     # ---------------------------------------------------------------- phase VI
@@ -349,6 +368,20 @@ class Phases:
         depth_mm = float((c_m[2] - s.pose[2]) * 1000.0)
         self._end(log, depth_mm=depth_mm, seat_force_n=axial_force_n(s))
         return {"depth_mm": depth_mm, "t_seated_s": s.t_s, "pose": list(s.pose)}
+
+
+def _jackknife_phase_std_deg(z: np.ndarray, psi: np.ndarray) -> float:
+    """Jackknife std (deg) of the first-harmonic phase of samples z(ψ)."""
+    n = len(z)
+    phases = []
+    for i in range(n):
+        keep = np.arange(n) != i
+        zk = z[keep]
+        phases.append(np.angle(np.sum((zk - zk.mean()) * np.exp(1j * psi[keep]))))
+    ph = np.asarray(phases)
+    mean = np.angle(np.mean(np.exp(1j * ph)))
+    dev = np.angle(np.exp(1j * (ph - mean)))
+    return float(np.rad2deg(np.sqrt((n - 1) / n * np.sum(dev**2))))
 
 
 def pose_above(c_m: np.ndarray, R: Rotation, height_mm: float) -> list[float]:
