@@ -2,9 +2,11 @@
 
 Not a simulator of the cell (that is ``earphone_plugins.sim``): a small, seeded stand-in so the
 matcher can be tested on meshes alone. The scanner frame {S}: x along the laser line, y along
-the travel of the ball screw, z along the laser (down, away from the sensor). Each profile casts
-one ray per pixel along +z; a point counts only if the camera, ``baseline_mm`` along +y from the
-laser, sees it (``test_occlusions``), so the sides facing away from the camera are shadowed.
+the travel of the ball screw, z along the laser (down, away from the sensor). Each profile is a
+laser fan from an apex ``fan_apex_mm`` behind {S} (so walls facing the apex are seen, as with
+the real sensor whose field of view widens with range), one ray per pixel of ``resolution_x_mm``
+at the standoff; a point counts only if the camera, ``baseline_mm`` along +y from the laser,
+sees it (``test_occlusions``), so the sides facing away from the camera are shadowed.
 Noise is added along the laser ray; a fraction of pixels drops out.
 """
 
@@ -79,7 +81,7 @@ def brace_meshes(variant, poses: dict) -> list[TriMesh]:
 def scan_meshes(meshes: list[TriMesh], T_base_scanner: np.ndarray, rng: np.random.Generator,
                 x_range_mm=(-52.0, 46.0), y_range_mm=(-20.0, 20.0), resolution_x_mm: float = 0.049,
                 pitch_y_mm: float = 0.1, noise_mm: float = 0.003, dropout: float = 0.01,
-                baseline_mm: float = 60.0) -> ScanResult:
+                baseline_mm: float = 60.0, fan_apex_mm: float = 94.0) -> ScanResult:
     """Raycast a line scan of ``meshes`` (base frame) from the scanner at ``T_base_scanner``."""
     import open3d as o3d
 
@@ -92,16 +94,25 @@ def scan_meshes(meshes: list[TriMesh], T_base_scanner: np.ndarray, rng: np.rando
     ys = np.arange(y_range_mm[0], y_range_mm[1], pitch_y_mm)
     gy, gx = np.meshgrid(ys, xs, indexing="ij")
     rays = np.zeros(gx.shape + (6,), np.float32)
-    rays[..., 0], rays[..., 1], rays[..., 5] = gx, gy, 1.0
+    if fan_apex_mm > 0:  # a laser fan from an apex behind {S}: the pixel grid is at the standoff
+        d = np.stack([gx, np.zeros_like(gx), np.full(gx.shape, STANDOFF_MM + fan_apex_mm)], axis=-1)
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        rays[..., 1], rays[..., 2] = gy, -fan_apex_mm
+        rays[..., 3:] = d
+    else:
+        rays[..., 0], rays[..., 1], rays[..., 5] = gx, gy, 1.0
     t = scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)["t_hit"].numpy()
     hit = np.isfinite(t)
-    p = np.stack([gx, gy, np.where(hit, t, 0.0)], axis=-1)
+    t = np.where(hit, t, 0.0)
+    p = rays[..., :3] + rays[..., 3:] * t[..., None]
     cam = np.stack([np.zeros_like(gx), gy + baseline_mm, np.zeros_like(gx)], axis=-1)
     look = np.concatenate([p, cam - p], axis=-1).astype(np.float32)
     occluded = scene.test_occlusions(o3d.core.Tensor(look), tnear=1e-3, tfar=1.0, nthreads=1).numpy()
     ok = hit & ~occluded & (rng.random(hit.shape) >= dropout)
-    z = np.where(ok, p[..., 2] + rng.normal(0.0, noise_mm, hit.shape), np.nan)
-    pts = np.column_stack([gx[ok], gy[ok], z[ok]])
+    # range noise along the laser ray
+    p = p + rays[..., 3:] * rng.normal(0.0, noise_mm, hit.shape)[..., None]
+    z = np.where(ok, p[..., 2], np.nan)
+    pts = p[ok].astype(float)
     return ScanResult(points_scanner_mm=pts, T_base_scanner=T_base_scanner.copy(), profiles_z_mm=z,
                       resolution_x_mm=resolution_x_mm, pitch_y_mm=pitch_y_mm,
                       meta={"source": "earphone_plugins.matching.synthetic", "noise_mm": noise_mm,
