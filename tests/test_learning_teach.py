@@ -188,6 +188,6 @@ def test_scripted_outliers_show_in_the_data(cell):
     assert clean.kind == ["point"] * 2 and flat.kind == ["flat"] * 2 and drag.kind == ["interference"] * 2
     # a flat press moves the centre of pressure off the rim; a drag adds a lateral force
     r = lambda res: np.linalg.norm(contact_point(res.wrench, 0.060)[:, :2], axis=1)  # noqa: E731
-    assert np.all(r(flat) < 0.6 * r(clean))
+    assert np.all(r(flat) < 0.8 * r(clean))
     lateral = lambda res: np.linalg.norm(res.wrench[:, :2], axis=1)  # noqa: E731
     assert np.all(lateral(drag) > lateral(clean) + 0.3)

@@ -24,8 +24,9 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
      loop); hold |F| at the threshold with an admittance on z_H
      (speedL ∝ force error) and average ``settle_samples`` samples while holding;
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
-A fraction ``non_point_prob`` of points is pressed flat instead (seeded): a non-point contact; a
-fraction ``interference_prob`` is dragged sideways while recorded: an interference. These are
+A fraction ``non_point_prob`` of points is pressed nearly flat instead (``non_point_tilt_frac`` of
+the tilt, seeded): a non-point contact; a
+fraction ``interference_prob`` is dragged along the rim while recorded: an interference. These are
 the outliers the paper reports, so scripted data carry them as taught data do.
 Operator (hardware): per point the operator guides the robot in freedrive (``teachMode``) into
 point contact and confirms at a prompt; W and θ' are recorded the same way.
@@ -73,10 +74,14 @@ class TeachParams(StrictModel):
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
     sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
     non_point_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that a point is pressed "
-                                  "with the horn flat (tilt ~0): a non-point contact, the paper's outlier")
+                                  "with the horn nearly flat: a non-point contact, the paper's outlier")
+    non_point_tilt_frac: float = Field(0.1, gt=0, lt=1, description="tilt of a non-point press, as a fraction "
+                                       "of tilt_deg (near flat: the face meets the rim over a patch; fully flat "
+                                       "presses chatter in the simulated contact)")
     interference_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that the horn is dragged "
                                      "sideways while its wrench is recorded: an interference, the paper's other outlier")
-    interference_speed_mm_s: float = Field(1.0, gt=0, le=10, description="speed of that sideways drag")
+    interference_speed_mm_s: float = Field(0.5, gt=0, le=10, description="speed of that sideways drag")
+    interference_max_n: float = Field(2.0, gt=0, le=50, description="lateral force at which the drag stops")
     seed: int = Field(0, description="seed of the scripted non-point contacts and interferences")
 
 
@@ -231,6 +236,8 @@ def _press_hold(robot, watch: _Watch, T_base_H: np.ndarray, p: TeachParams,
         t = robot.initPeriod()
         w = watch.read()
         v = float(np.clip(p.hold_gain_mm_s_per_n / 1e3 * (p.force_threshold_n - np.linalg.norm(w[:3])), -vmax, vmax))
+        if drag is not None and np.linalg.norm(w[:2]) > p.interference_max_n:
+            drag = None  # the push met resistance: stop it there, keep the corrupted contact
         lin = axis * v + (drag if drag is not None and k >= p.hold_settle_samples else 0.0)
         robot.speedL([*np.asarray(lin).tolist(), 0.0, 0.0, 0.0], 0.5, 0.0)
         robot.waitPeriod(t)
@@ -247,7 +254,7 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
         raise UserInputError(f"--mode must be scripted or operator, got {mode!r}")
     watch = _Watch(robot, sensor, p)
     rng = np.random.default_rng(p.seed)
-    flat = p.model_copy(update={"tilt_deg": 0.05})
+    flat = p.model_copy(update={"tilt_deg": p.tilt_deg * p.non_point_tilt_frac})
     W, th, pts, phis, skipped, tares, kinds = [], [], [], [], [], [], []
     offset = np.zeros(6)
     if mode == "operator":
@@ -271,8 +278,9 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
                 continue
             drag = None
             if p.interference_prob > 0 and rng.random() < p.interference_prob:
-                a = rng.uniform(0, 2 * np.pi)
-                drag = T_base_H[:3, :3] @ np.array([np.cos(a), np.sin(a), 0.0]) * p.interference_speed_mm_s / 1e3
+                sign = 1.0 if rng.random() < 0.5 else -1.0  # along the rim (a radial push would drop it in)
+                tangent = np.array([-np.sin(np.deg2rad(phi)), np.cos(np.deg2rad(phi)), 0.0]) * sign
+                drag = T_base_H[:3, :3] @ tangent * p.interference_speed_mm_s / 1e3
                 kind = "interference"
             w = _press_hold(robot, watch, T_base_H, pk, drag) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
