@@ -121,3 +121,13 @@ def test_nothing_found_is_a_failed_match_with_reason(one_housing, tmp_path):
     assert r.exit_code == 1
     assert "match failed" in r.output and "0 of 1 instances" in r.output
     assert json.loads((tmp_path / "o.json").read_text())["matches"] == []
+
+
+def test_parametric_model_names(one_housing):
+    d, T_true, _ = one_housing
+    r = invoke("--model", "parametric:left_housing", "--scene", d / "scene.ply", "--json", d / "p.json")
+    assert r.exit_code == 0, r.output
+    dt, dr = pose_error(np.array(json.loads((d / "p.json").read_text())["matches"][0]["pose"]), T_true)
+    assert dt < 0.1 and dr < 0.5
+    r = invoke("--model", "parametric:lid", "--scene", d / "scene.ply")
+    assert r.exit_code == 2 and "unknown parametric model 'lid'" in r.output

@@ -37,11 +37,10 @@ def run_match(model_path: str, scene_path: str, instances: int = 1, units: str =
               area_tol: float = 0.35) -> dict:
     """Match ``instances`` copies of a mesh in a scene file; returns the JSON document (scene units)."""
     from .brace import match_scene
-    from .io import UNIT_MM, check_units, read_model_mesh, read_scene
+    from .io import UNIT_MM, check_units, read_scene
     from .model import build_model
 
-    mesh = read_model_mesh(model_path)
-    mesh.vertices_mm = mesh.vertices_mm * UNIT_MM[model_units]
+    mesh = _model_mesh(model_path, model_units)
     s = UNIT_MM[units]
     pts = read_scene(scene_path, resolution, pitch, z_resolution) * s
     model = build_model(mesh, Path(model_path).stem)
@@ -66,9 +65,35 @@ def run_match(model_path: str, scene_path: str, instances: int = 1, units: str =
     return doc
 
 
+PARAMETRIC = "parametric:"
+
+
+def _model_mesh(model_path: str, model_units: str):
+    """A mesh file (in ``model_units``), or ``parametric:left_housing|right_housing|horn``: the
+    default variant's generated geometry (mm)."""
+    from .io import UNIT_MM, read_model_mesh
+
+    if str(model_path).startswith(PARAMETRIC):
+        from earphone_plugins.parts import horn_mesh, housing_mesh
+        from pipeline_core.variant import Variant
+
+        name = str(model_path)[len(PARAMETRIC):]
+        if name == "horn":
+            return horn_mesh(Variant(), 0.0)
+        if name in ("left_housing", "right_housing"):
+            return housing_mesh(Variant(), name.split("_")[0])
+        raise UserInputError([Issue("<command line>", None, None, "--model",
+                                    f"unknown parametric model {name!r}; expected left_housing, right_housing "
+                                    "or horn")])
+    mesh = read_model_mesh(model_path)
+    mesh.vertices_mm = mesh.vertices_mm * UNIT_MM[model_units]
+    return mesh
+
+
 @click.command("match")
-@click.option("--model", "model_path", required=True, type=click.Path(dir_okay=False),
-              help="model mesh (STL/PLY/OBJ), part frame with z up")
+@click.option("--model", "model_path", required=True,
+              help="model mesh (STL/PLY/OBJ), part frame with z up; or parametric:left_housing | "
+              "right_housing | horn (the default variant)")
 @click.option("--scene", "scene_path", required=True, type=click.Path(dir_okay=False),
               help="scene: PLY/PCD/XYZ cloud, or a height map (16-bit PNG/TIFF, .npy)")
 @click.option("--instances", default=1, show_default=True, type=click.IntRange(1, 100), help="instances to find")
