@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import os
+import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from earphone_plugins.cellio.link import ModbusPlcLink
 from earphone_plugins.cellio.params import LinkTiming
@@ -20,24 +23,48 @@ from earphone_plugins.cellio.regmap import RegisterMap
 PIPELINE = str(Path(sys.executable).with_name("pipeline"))
 
 
-def _start(*args):
+def _start(*args, timeout_s: float = 20.0):
+    """Start the server; returns (process, ports by peer name, lines read so far, line queue).
+    Output is read by a thread, so a server that prints less than expected cannot hang the test."""
     proc = subprocess.Popen([PIPELINE, "serve", "sim-cell", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines_q: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines_q.put(line) for line in proc.stdout], daemon=True).start()
     ports, lines = {}, []
-    deadline = time.monotonic() + 20
-    while len(ports) < 3 and time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
+    deadline = time.monotonic() + timeout_s
+    while len(ports) < 4 and time.monotonic() < deadline:
+        try:
+            line = lines_q.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
             break
         lines.append(line)
-        m = re.match(r"(master PLC|slave PLC|robot Modbus server): 127\.0\.0\.1:(\d+) unit 1", line)
+        m = re.match(r"(master PLC|slave PLC|robot Modbus server): 127\.0\.0\.1:(\d+) unit \d+", line)
         if m:
             ports[m.group(1)] = int(m.group(2))
-    return proc, ports, lines
+        if line.startswith("register map:"):
+            break
+    return proc, ports, lines, lines_q
+
+
+def _stop(proc) -> tuple[str, str]:
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
+
+
+def iter_queue(q: queue.Queue, timeout_s: float = 0.5):
+    while True:
+        try:
+            yield q.get(timeout=timeout_s)
+        except queue.Empty:
+            return
 
 
 def test_serve_sim_cell_runs_a_cycle_and_stops_on_ctrl_c():
-    proc, ports, lines = _start("--scan-travel-s", "0.02", "--brace-interval-s", "0.0")
+    proc, ports, lines, lines_q = _start("--scan-travel-s", "0.02", "--brace-interval-s", "0.0")
     try:
         assert len(ports) == 3, lines
         keys = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
@@ -49,14 +76,13 @@ def test_serve_sim_cell_runs_a_cycle_and_stops_on_ctrl_c():
             link.report_result(job, True, 0)
         finally:
             link.close()
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
-        assert proc.returncode == 0, err
+        _stop(proc)
+        out = "".join(iter_queue(lines_q))
+        assert proc.returncode == 0, proc.stderr.read()
         assert f"result: job {job} success=True code=0" in out and "stopping" in out
     finally:
         if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+            _stop(proc)
 
 
 def test_serve_sim_cell_port_in_use_exits_3_naming_the_port():
@@ -69,6 +95,45 @@ def test_serve_sim_cell_port_in_use_exits_3_naming_the_port():
     assert proc.returncode == 3
     assert "could not listen on 127.0.0.1" in proc.stderr and str(port) in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_serve_sim_cell_takes_the_register_map_from_a_recipe(tmp_path):
+    d = RegisterMap()
+    shifted = {peer: {k: v + 1 for k, v in getattr(d, peer).model_dump().items()} for peer in ("master", "slave", "robot")}
+    regmap = RegisterMap(addressing_base=1, pose_encoding="float32", float_word_order="little", **shifted)
+    recipe = tmp_path / "line.yaml"
+    recipe.write_text(yaml.safe_dump({
+        "schema_version": 1, "name": "line", "stages": [{"kind": "scanner", "plugin": "line_scan"}],
+        "cell": {"line_scanner": {"plugin": "sim_laser"}, "robot": {"plugin": "sim_ur5"},
+                 "plc": {"plugin": "modbus_plc", "params": {
+                     "master": {"host": "10.0.0.20", "unit_id": 3}, "slave": {"host": "10.0.0.21"},
+                     "robot": {"host": "10.0.0.10"}, "register_map": regmap.model_dump()}}},
+        "guard": {"plugin": "wrench_guard"}}))
+    proc, ports, lines, _ = _start("--recipe", str(recipe), "--scan-travel-s", "0.0", "--unit-id", "3")
+    try:
+        assert len(ports) == 3, lines
+        assert "unit 3" in lines[0]
+        assert "addressing base 1, poses float32 (little word order)" in lines[-1]
+        keys = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
+        link = ModbusPlcLink({k: ("127.0.0.1", ports[v], 3) for k, v in keys.items()}, regmap, LinkTiming())
+        try:
+            job = link.wait_for_brace(3.0)
+            link.run_scan_axis(job, 2.0)
+            link.send_poses(job, {"horn": [1.0, 2.0, 3.0, 0.0, 0.0, 0.0]}, 1.0)
+        finally:
+            link.close()
+    finally:
+        _stop(proc)
+
+
+def test_serve_sim_cell_recipe_without_plc_is_exit_2(tmp_path):
+    recipe = tmp_path / "noplc.yaml"
+    recipe.write_text("schema_version: 1\nname: x\ncell: {line_scanner: {plugin: sim_laser}}\n"
+                      "stages: [{kind: scanner, plugin: line_scan}]\n")
+    proc = subprocess.run([PIPELINE, "serve", "sim-cell", "--recipe", str(recipe)], capture_output=True, text=True,
+                          timeout=30)
+    assert proc.returncode == 2
+    assert f"{recipe}: cell.plc: no sim_plc or modbus_plc block" in proc.stderr
 
 
 @pytest.mark.parametrize("bad", [["--port", "70000"], ["--port", "abc"]])

@@ -13,28 +13,39 @@ from pipeline_core.errors import InfrastructureError
 @click.option("--host", default="127.0.0.1", show_default=True, help="address to bind (0.0.0.0 for the LAN)")
 @click.option("--port", type=click.IntRange(0, 65533), default=0, show_default=True,
               help="master PLC port; slave PLC is PORT+1, robot registers PORT+2 (0 = ephemeral ports)")
-@click.option("--unit-id", type=click.IntRange(1, 255), default=1, show_default=True)
-@click.option("--scan-travel-s", type=click.FloatRange(0, 60), default=0.5, show_default=True,
-              help="slave PLC ball-screw pass time")
-@click.option("--brace-interval-s", type=click.FloatRange(0, 60), default=1.0, show_default=True,
-              help="time from a result to the next brace")
-def sim_cell(host: str, port: int, unit_id: int, scan_travel_s: float, brace_interval_s: float) -> None:
+@click.option("--unit-id", type=click.IntRange(1, 255), default=None, help="unit id to answer [default: 1]")
+@click.option("--scan-travel-s", type=click.FloatRange(0, 60), default=None,
+              help="slave PLC ball-screw pass time [default: 0.5]")
+@click.option("--brace-interval-s", type=click.FloatRange(0, 60), default=None,
+              help="time from a result to the next brace [default: 1.0]")
+@click.option("--recipe", "recipe", type=click.Path(dir_okay=False), default=None,
+              help="take the register map (and, for sim_plc, the behaviour) from this recipe's cell.plc")
+def sim_cell(host: str, port: int, unit_id: int | None, scan_travel_s: float | None,
+             brace_interval_s: float | None, recipe: str | None) -> None:
     """Run the simulated master PLC, slave PLC and UR registers until Ctrl-C (see docs/hardware.md)."""
     from .params import SimBehaviour
     from .regmap import RegisterMap
     from .simcell import SimCell
 
+    regmap, behaviour, unit = RegisterMap(), SimBehaviour(heartbeat_period_s=0.5, scan_travel_s=0.5,
+                                                           brace_delay_s=1.0, brace_interval_s=1.0), 1
+    if recipe:
+        regmap, behaviour, unit = _from_recipe(recipe, behaviour)
+    changes = {k: v for k, v in (("scan_travel_s", scan_travel_s), ("brace_interval_s", brace_interval_s),
+                                 ("brace_delay_s", brace_interval_s)) if v is not None}
+    behaviour = behaviour.model_copy(update=changes)
+    unit = unit_id or unit
     ports = {"master": port, "slave": port + 1, "robot": port + 2} if port else None
-    behaviour = SimBehaviour(scan_travel_s=scan_travel_s, brace_interval_s=brace_interval_s,
-                             brace_delay_s=brace_interval_s, heartbeat_period_s=0.5)
     try:
-        cell = SimCell(RegisterMap(), behaviour, host=host, ports=ports, unit_id=unit_id).start()
+        cell = SimCell(regmap, behaviour, host=host, ports=ports, unit_id=unit).start()
     except OSError as exc:
         raise InfrastructureError(str(exc)) from None
     try:
         for key, p in cell.ports.items():
-            click.echo(f"{cell.peers[key].name}: {host}:{p} unit {unit_id}", nl=True)
-        click.echo("register map: docs/register_map.md (addressing base 0, fixed-point poses); Ctrl-C to stop")
+            click.echo(f"{cell.peers[key].name}: {host}:{p} unit {unit}")
+        click.echo(f"register map: addressing base {regmap.addressing_base}, poses {regmap.pose_encoding}"
+                   + (f" ({regmap.float_word_order} word order)" if regmap.pose_encoding == "float32" else "")
+                   + f", slots {', '.join(regmap.pose_slots)} (docs/register_map.md); Ctrl-C to stop")
         seen = 0
 
         def echo_results() -> int:
@@ -52,6 +63,24 @@ def sim_cell(host: str, port: int, unit_id: int, scan_travel_s: float, brace_int
             click.echo("stopping")
     finally:
         cell.close()
+
+
+def _from_recipe(path: str, behaviour):
+    """(register map, behaviour, unit id) from a recipe's ``cell.plc`` block (sim_plc or modbus_plc)."""
+    from pipeline_core.errors import Issue, UserInputError
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    from .params import ModbusPlcParams, SimPlcParams
+
+    loaded = load_recipe(path, get_plugins().registry)
+    params = loaded.backend_params.get("plc")
+    if isinstance(params, SimPlcParams):
+        return params.register_map, params.behaviour, params.unit_id
+    if isinstance(params, ModbusPlcParams):
+        return params.register_map, behaviour, params.master.unit_id
+    raise UserInputError([Issue(path, None, None, "cell.plc",
+                                "no sim_plc or modbus_plc block; serve sim-cell takes its register map from it")])
 
 
 def add_serve_commands(cli: click.Group) -> None:
