@@ -145,7 +145,11 @@ class SixPhaseExecutor:
         depth = float(-seat["pose"][2] / MM)
         R_now = pose_R(seat["pose"])
         axis_err = float(np.rad2deg(np.arccos(np.clip(R_now.apply([0, 0, 1.0]) @ np.array([0, 0, -1.0]), -1, 1))))
-        peak = float(np.max(np.linalg.norm(np.asarray(loop.trace.w)[:, :3], axis=1)))
+        # peak over the contact phases (before the tare the reading still holds gravity and bias)
+        i0 = loop.trace.phase.index("I")
+        fnorm = np.linalg.norm(np.asarray(loop.trace.w[i0:])[:, :3], axis=1)
+        peak = float(np.max(fnorm))
+        meta["peak_force_phase"] = loop.trace.phase[i0 + int(np.argmax(fnorm))]
         ok_depth = abs(depth - hole_depth) <= p.seat_tol_mm
         ok_axis = axis_err <= p.align_tol_deg
         ok_peak = peak <= p.peak_force_limit_n

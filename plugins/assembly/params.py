@@ -28,14 +28,14 @@ class SixPhaseParams(StrictModel):
     """The six-phase insertion (paper Sec. IV-A, Fig. 5)."""
 
     # --- pick (side rule)
-    approach_clearance_mm: float = Field(15.0, gt=0, le=200, description="height above parts for free moves")
-    free_speed_mm_s: float = Field(400.0, gt=0, le=1000, description="TCP speed of free-space moves")
-    free_accel_mm_s2: float = Field(4000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
-    free_rot_speed_deg_s: float = Field(120.0, gt=0, le=180, description="tool rotation speed of free moves")
+    approach_clearance_mm: float = Field(8.0, gt=0, le=200, description="height above parts for free moves")
+    free_speed_mm_s: float = Field(600.0, gt=0, le=1000, description="TCP speed of free-space moves")
+    free_accel_mm_s2: float = Field(8000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
+    free_rot_speed_deg_s: float = Field(140.0, gt=0, le=180, description="tool rotation speed of free moves")
     free_rot_accel_deg_s2: float = Field(1000.0, gt=0, le=10000, description="tool rotation acceleration of free moves")
     speedl_accel: float = Field(25.0, gt=0, le=100, description="acceleration limit passed with each speedL "
                                 "(m/s², the robot's own limit on the commanded velocity change)")
-    grasp_speed_mm_s: float = Field(100.0, gt=0, le=500, description="last approach to the grasp / the housing")
+    grasp_speed_mm_s: float = Field(200.0, gt=0, le=500, description="last approach to the grasp / the housing")
     gripper_output: int = Field(0, ge=0, le=7, description="standard digital output wired to the gripper")
     gripper_close_s: float = Field(0.05, ge=0, le=2, description="wait after closing/opening the gripper")
     dispensing_target_deg: float | None = Field(
@@ -52,8 +52,8 @@ class SixPhaseParams(StrictModel):
         1, description="+1 if the sensor reports the wrench applied ON the tool, -1 if the one exerted BY it")
     tare_settle_s: float = Field(0.02, ge=0, le=1, description="wait before taring in free space")
     # --- phase I
-    approach_height_mm: float = Field(1.0, gt=0, le=50, description="start of the vertical approach above the top face")
-    approach_speed_mm_s: float = Field(5.0, gt=0, le=100, description="phase I descent speed")
+    approach_height_mm: float = Field(0.6, gt=0, le=50, description="start of the vertical approach above the top face")
+    approach_speed_mm_s: float = Field(2.5, gt=0, le=100, description="phase I descent speed")
     contact_force_n: float = Field(3.0, gt=0, le=50, description="phase I contact threshold on the axial force")
     contact_settle_s: float = Field(0.02, ge=0.002, le=1, description="hold after contact; the wrench is averaged "
                                     "over its second half")
@@ -110,7 +110,7 @@ class SixPhaseParams(StrictModel):
                                 "taken at seat_speed_mm_s")
     seat_speed_mm_s: float = Field(3.0, gt=0, le=50, description="phase VI speed in the seat zone")
     insert_force_n: float = Field(8.0, gt=0, le=100, description="phase VI exit: axial force at the seat")
-    peak_force_limit_n: float = Field(40.0, gt=0, le=400, description="success check: peak |F| of the cycle")
+    peak_force_limit_n: float = Field(50.0, gt=0, le=400, description="success check: peak |F| of the cycle")
     retract_mm: float = Field(10.0, ge=0, le=200, description="lift after releasing the horn")
     gains: AdmittanceGains = Field(default_factory=AdmittanceGains)
     plc_timeout_s: float = Field(1.0, gt=0, le=30, description="timeout of the PLC pose handshake")

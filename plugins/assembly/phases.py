@@ -112,8 +112,7 @@ class Phases:
         log = self._begin("I")
         p = self.p
         v = np.array([0, 0, -p.approach_speed_mm_s / 1000.0, 0, 0, 0])
-        # admittance on x, y only: the horn may slide sideways into a chamfer, never pushed blindly
-        cmd = self._force_mode(v, np.zeros(6), XY)
+        cmd = self._force_mode(v, np.zeros(6), np.zeros(6, bool))  # vertical, as the paper's phase I
         z_floor = c_m[2] - (hole_depth_mm + p.seat_tol_mm + 1.0) / 1000.0
         s = None
         travel_mm = p.approach_height_mm + hole_depth_mm + p.seat_tol_mm + 1.0
@@ -127,7 +126,7 @@ class Phases:
         else:
             raise PhaseError("I", f"no contact within {p.phase_timeout_s} s")
         n = max(2, int(round(p.contact_settle_s / self.loop.dt)))
-        hold = [self.loop.cycle(cmd_hold) for cmd_hold in [self._force_mode(np.zeros(6), np.zeros(6), XY)] * n]
+        hold = [self.loop.cycle(lambda s: np.zeros(6)) for _ in range(n)]
         s = hold[-1]
         w_mean = np.mean([h.w for h in hold[n // 2:]], axis=0)
         s_mean = Sample(s.t_s, s.pose, w_mean, s.w_sensor)
@@ -153,7 +152,11 @@ class Phases:
         axis_tool = np.array([np.sin(psi), -np.cos(psi), 0.0])
         R = R_flat * Rotation.from_rotvec(axis_tool * np.deg2rad(tilt_deg))
         w_d = np.array([0, 0, p.probe_force_n, 0, 0, 0])
-        self.rotate_to(R, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
+        # turn about the rim point at ψ: where it rests on the face it stays put (no force spike)
+        pose = loop.pose()
+        r_m = self.ctx.variant.horn.diameter_mm / 2000.0
+        self._pivot = np.asarray(pose[:3]) + pose_R(pose).apply([r_m * np.cos(psi), r_m * np.sin(psi), 0.0])
+        self.rotate_to(R, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03, pivot_m=self._pivot)
         hold = self._force_mode(np.zeros(6), w_d, Z_ONLY)
         for _ in range(max(1, int(round(p.probe_settle_s / loop.dt)))):
             loop.cycle(hold)
@@ -206,7 +209,8 @@ class Phases:
                 self.probe(p.probe_directions_deg[k], tilt, R_flat)
                 zs[k] = self.last_probe_z_mm
                 if p.probe_via_flat:  # each probe starts flat: no drift in the sense of travel round the rim
-                    self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.2, settle_s=0.01)
+                    self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.2, settle_s=0.01,
+                                   pivot_m=self._pivot)
             self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
             z = np.asarray(zs)
             h = np.sum((z - z.mean()) * np.exp(1j * psi))
