@@ -80,7 +80,8 @@ def synthetic_cases(n: int):
     for seed in range(n):
         sc = synthetic_brace_scan(v, 1000 + seed)
         yield "synthetic", seed, sc.scan, sc.scan.T_base_scanner, {k: sc.T_base_part[k] for k in
-                                                                      ("left_housing", "right_housing")}
+                                                                      ("left_housing", "right_housing")}, \
+            sc.dispensing_deg
 
 
 def sim_cases(n: int):
@@ -99,7 +100,7 @@ def sim_cases(n: int):
         scan = SimLaser(SimLaserParams(), w).scan()
         tr = w.truth()
         yield "sim_laser", seed, scan, tr["T_base_scanner_true_mm"], {
-            f"{s}_housing": tr["T_base_housing_mm"][s] for s in ("left", "right")}
+            f"{s}_housing": tr["T_base_housing_mm"][s] for s in ("left", "right")}, tr["horn_dispensing_deg_base"]
         w.close()
 
 
@@ -111,9 +112,10 @@ def run(n_scans: int, n_sim: int, n_baseline: int) -> dict:
 
     models = variant_models(Variant())
     pcds = {k: _model_pcd(models[k]) for k in ("left_housing", "right_housing")}
-    rows = {"ours": {}, "baseline": {}}
-    for source, seed, scan, T_bs, truth in [*synthetic_cases(n_scans), *sim_cases(n_sim)]:
+    rows = {"ours": {}, "baseline": {}, "horn": {}}
+    for source, seed, scan, T_bs, truth, disp_deg in [*synthetic_cases(n_scans), *sim_cases(n_sim)]:
         poses, rep = match_brace(scan, models, SurfaceMatchParams(min_score=0.0), "left", seed, T_bs)
+        rows["horn"].setdefault(source, []).append(abs((poses.horn_dispensing_deg - disp_deg + 180) % 360 - 180))
         pre = rep["preprocess_s"] / 3
         for label, T_true in truth.items():
             m = poses.matches[label]
@@ -174,6 +176,9 @@ def main(argv=None) -> None:
             bv = f"{b[k]:10.4g}" if b else f"{'-':>10}"
             ratio = f"{o[k] / b[k]:10.3g}" if b and b[k] else f"{'-':>10}"
             print(f"{source:10} {names[k]:22} {o[k]:10.4g} {bv} {ratio}  {targets.get(k, '')}")
+        h = np.array(rows["horn"][source])
+        print(f"{source:10} {'horn dispensing deg':22} {np.median(h):10.4g} {'-':>10} {'-':>10}  "
+              f"median; worst {h.max():.3g} (the baseline has no bead step)")
 
 
 if __name__ == "__main__":
