@@ -66,7 +66,7 @@ class TeachParams(StrictModel):
                                                           "their mean (the bias' own noise) is subtracted too")
     hold_settle_samples: int = Field(50, ge=0, le=5000, description="periods the force is held at the threshold "
                                      "before averaging starts")
-    hold_gain_mm_s_per_n: float = Field(1.0, gt=0, le=20, description="admittance of the hold: speed along -z_H "
+    hold_gain_mm_s_per_n: float = Field(0.2, gt=0, le=20, description="admittance of the hold: speed along -z_H "
                                         "per newton of force error")
     settle_samples: int = Field(50, ge=1, le=5000, description="samples averaged for W once stopped (the torque of a 5 N rim contact is a few resolution steps)")
     stale_periods: int = Field(50, ge=1, description="periods without a new sensor sample before a stop")
