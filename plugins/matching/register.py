@@ -230,9 +230,10 @@ def match_cluster(models: list[SurfaceModel], scene_P: np.ndarray, rng: np.rando
     # the final scale: half of its points near the model's creases (at the wide-stage pose), which
     # fix the in-plane pose of a flat-topped part, half spread over the rest
     T_part_P = np.linalg.inv(best.T_P_part)
-    crease = model.near_crease(scene_P @ T_part_P[:3, :3].T + T_part_P[:3, 3])
+    pool = subsample(scene_P, 6 * p.fine_points, rng)
+    crease = model.near_crease(pool @ T_part_P[:3, :3].T + T_part_P[:3, 3])
     n_c = min(int(crease.sum()), int(p.fine_points * p.crease_fraction))
-    fine_P = np.vstack([subsample(scene_P[crease], n_c, rng), subsample(scene_P[~crease], p.fine_points - n_c, rng)])
+    fine_P = np.vstack([subsample(pool[crease], n_c, rng), subsample(pool[~crease], p.fine_points - n_c, rng)])
     final = refine(model, coarse_P, fine_P, best.T_P_part, p, tree, stage="fine")
     final.meta["crease_points"] = n_c
     final.coarse_cost = best.coarse_cost
