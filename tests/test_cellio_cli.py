@@ -46,13 +46,14 @@ def _start(*args, timeout_s: float = 20.0):
     return proc, ports, lines, lines_q
 
 
-def _stop(proc) -> tuple[str, str]:
+def _stop(proc) -> None:
+    """Ctrl-C, then wait (stdout belongs to the reader thread: no communicate())."""
     proc.send_signal(signal.SIGINT)
     try:
-        return proc.communicate(timeout=10)
+        proc.wait(timeout=10)
     except subprocess.TimeoutExpired:
         proc.kill()
-        return proc.communicate()
+        proc.wait()
 
 
 def iter_queue(q: queue.Queue, timeout_s: float = 0.5):
