@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -101,3 +104,16 @@ def test_table3_on_the_contact_model_prints_the_paper_beside(tmp_path):
     assert r.exit_code == 0, r.output
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     assert report["extra"]["theta_model"]["method"] == "contact_gpr"
+
+
+def test_plugin_registers_without_heavy_imports():
+    code = ("import sys; from pipeline_core.plugins import load_plugins; p = load_plugins();"
+            "import earphone_plugins.learning as L; from pipeline_core.cli import cli; L.pipeline_register_commands(cli=cli);"
+            "heavy = [m for m in ('sklearn', 'scipy', 'matplotlib') if m in sys.modules];"
+            "assert ('regressor', 'contact_gpr') in p.registry.stages, 'not registered';"
+            "print(','.join(heavy))")
+    env = {"EARPHONE_CELL_DISABLE_PLUGIN_AUTOLOAD": "1", "EARPHONE_CELL_PLUGINS": "learning"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, **env},
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", f"heavy modules imported at registration: {r.stdout}"
