@@ -76,6 +76,18 @@ def test_job_id_zero_is_refused(link):
         link.send_poses(0, POSES, 1.0)
 
 
+def test_a_taken_job_without_result_is_reported_aborted_on_close():
+    from earphone_plugins.cellio.link import ABORTED_RESULT_CODE
+
+    lk = SimPlcLink(SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0)))
+    try:
+        job = lk.wait_for_brace(1.0)
+        lk.run_scan_axis(job, 1.0)  # ... and the run fails before the executor reports
+    finally:
+        lk.close()
+    assert lk.cell.peers["master"].results == [{"job_id": job, "success": False, "code": ABORTED_RESULT_CODE}]
+
+
 def test_heartbeats_advance(link):
     h0 = {p: link.state(p)["heartbeat"] for p in ("master", "slave", "robot")}
     time.sleep(0.12)

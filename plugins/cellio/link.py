@@ -18,6 +18,9 @@ from .params import LinkTiming
 from .peer import ModbusPeer
 from .regmap import PeerStatus, RegisterMap, encode_poses, fault_name, status_name
 
+#: result_code of a job the PC took but could not finish (the run ended with an error)
+ABORTED_RESULT_CODE = 0xFFFF
+
 PEER_NAMES = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
 
 
@@ -31,6 +34,7 @@ class ModbusPlcLink(PlcLink):
         self._words = {p: regmap.peer_words_pdu(p) for p in PEER_NAMES}
         self._blocks = {p: regmap.block_pdu(p) for p in PEER_NAMES}
         self.last_job_id = 0
+        self.open_job_id: int | None = None  # taken from the master PLC, result not yet reported
         self.latencies_s: dict[str, list[float]] = {}
         try:
             for key, label in PEER_NAMES.items():
@@ -104,7 +108,7 @@ class ModbusPlcLink(PlcLink):
         self.wait("master", lambda s: s["brace_ready"] == 0, self.timing.handshake_timeout_s,
                   f"brace_ready dropping after brace_ack={job}")
         self.write_words("master", {"brace_ack": 0})
-        self.last_job_id = job
+        self.last_job_id = self.open_job_id = job
         self._timed("brace", t0)
         return job
 
@@ -151,8 +155,17 @@ class ModbusPlcLink(PlcLink):
         self.write_words("master", {"result_trigger": 1})
         self.wait("master", lambda s: s["result_ack"] == job_id, hs, f"result_ack={job_id}")
         self.write_words("master", {"result_trigger": 0})
+        self.open_job_id = None
         self._timed("result", t0)
 
     def close(self) -> None:
+        """Report a taken job that got no result as failed (``ABORTED_RESULT_CODE``), best effort,
+        so the line does not wait for it; then close the connections."""
+        if self.open_job_id is not None and "master" in self.peers:
+            job, self.open_job_id = self.open_job_id, None
+            try:
+                self.report_result(job, False, ABORTED_RESULT_CODE)
+            except (InfrastructureError, StageFailed):
+                pass
         for p in self.peers.values():
             p.close()
