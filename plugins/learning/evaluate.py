@@ -16,7 +16,7 @@ from pipeline_core.engine import write_atomic
 
 from .angles import err_deg
 from .dataset import Dataset
-from .methods import METHODS, predictor, train
+from .methods import predictor, train
 
 OUTLIER_RULE = "errors above Q3 + 1.5·IQR of the method's errors on that test set (Tukey's fence) are dropped"
 
@@ -125,7 +125,7 @@ def write_json(ev: Evaluation, path: Path, extra: dict | None = None) -> None:
 # --------------------------------------------------------------------------- plots
 
 
-def write_plots(ev: Evaluation, train_ds: Dataset, out_dir: Path) -> list[Path]:
+def write_plots(ev: Evaluation, out_dir: Path) -> list[Path]:
     """Fig. 9 (prediction curves, error per point, one column per test set) and Fig. 10
     (GPR log marginal likelihood over the Matern σ and l). Returns the files written."""
     import io
