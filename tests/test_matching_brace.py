@@ -176,3 +176,22 @@ def test_model_from_a_reference_scan():
     T_S2_part = res.instances[0].T_in_part @ np.linalg.inv(T_part_model)
     dt, dr = pose_error(T_bs @ T_S2_part, T2)
     assert dt < 0.15 and dr < 0.5, (dt, dr)
+
+
+def test_two_left_housings_do_not_make_a_right_one():
+    """Both clusters prefer the left model: the weaker is matched again as the right housing,
+    scores low (a mirror image) and fails the stage instead of becoming a silent wrong pose."""
+    from earphone_plugins.matching.synthetic import brace_meshes, default_T_base_scanner, random_layout, scan_meshes
+    from earphone_plugins.parts import housing_mesh
+    from matching_helpers import TEST_SCAN
+    from pipeline_core.variant import Variant
+
+    v = Variant()
+    rng = np.random.default_rng(8)
+    poses = random_layout(v, rng)
+    meshes = brace_meshes(v, {k: T for k, T in poses.items() if k != "right_housing"})
+    meshes.append(housing_mesh(v, "left").transformed(poses["right_housing"]))
+    scan = scan_meshes(meshes, default_T_base_scanner(), rng, **TEST_SCAN)
+    with pytest.raises(StageFailed, match="right_housing: the instance left for it looks like another left_housing") as exc:
+        match_brace(scan, models(), SurfaceMatchParams(), "left", 8)
+    assert exc.value.report["left_housing"]["score"] > 0.9

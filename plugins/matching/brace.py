@@ -50,12 +50,13 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                 seed: int, params: RegistrationParams | None = None, up: np.ndarray | None = None,
                 x_hint: np.ndarray | None = None, plane_clearance_mm: float = 0.4, area_tol: float = 0.35,
                 use_plane: bool = True, view_dir: np.ndarray | None = None,
-                max_points: int = 250_000) -> SceneMatch:
+                max_points: int = 250_000, distinct_labels: bool = False) -> SceneMatch:
     """Find up to ``counts[g]`` instances of each model group ``g`` in ``points_mm``.
 
     A group is a list of models competing for the same clusters (the left and right housing:
     the better-scoring one names the instance). Clusters are assigned to the group whose
-    footprint they fit; each instance takes the best-scoring remaining cluster. ``view_dir``
+    footprint they fit; each instance takes the best-scoring remaining cluster; with
+    ``distinct_labels`` each model of a group names one instance at most. ``view_dir``
     (input frame): direction from the scene towards the scanner's camera, for the score.
     Scans larger than ``max_points`` are thinned by a stride first: registration uses a few
     thousand points per instance, and every pass over a million points costs milliseconds.
@@ -92,12 +93,25 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
             reg, _ = match_cluster(models, c.points_P_mm, rng, p)
             regs.append((reg, c, time.process_time() - t1))
         regs.sort(key=lambda r: -r[0].score)
+        if distinct_labels and len(models) > 1:  # one instance per model (left, right housing)
+            taken: set[str] = set()
+            for k, (reg, c, wall) in enumerate(regs[: counts.get(gname, 1)]):
+                if reg.model in taken:  # the weaker claimant is matched again with the models left
+                    rest = [m for m in models if m.name not in taken]
+                    if rest:
+                        t1 = time.process_time()
+                        prefers = (reg.model, reg.score)
+                        reg, _ = match_cluster(rest, c.points_P_mm, rng, p)
+                        reg.meta["reassigned_from"] = prefers
+                        regs[k] = (reg, c, wall + time.process_time() - t1)
+                taken.add(regs[k][0].model)
         for reg, c, wall in regs[: counts.get(gname, 1)]:
             used.add(c.index)
             instances.append(InstanceMatch(
                 label=reg.model, T_in_part=T_in_P @ reg.T_P_part, score=reg.score,
                 ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, cpu_s=wall,
                 meta={"rival_model": reg.meta.get("rival_model"), "points": reg.meta.get("points"),
+                      "reassigned_from": reg.meta.get("reassigned_from"),
                       "model_coverage": reg.meta.get("model_coverage"), "scene_coverage": reg.meta.get("scene_coverage"),
                       "footprint_area_mm2": c.footprint_area_mm2},
             ))

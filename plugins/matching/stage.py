@@ -92,6 +92,10 @@ def _fail_reasons(matches: dict, report: dict, p: SurfaceMatchParams, rejected: 
     for label in p.required:
         if label not in matches:
             reasons.append(f"no {label} found ({'; '.join(rejected) or 'no cluster fitted its footprint'})")
+        elif matches[label].meta.get("reassigned_from"):
+            other, score = matches[label].meta["reassigned_from"]
+            reasons.append(f"{label}: the instance left for it looks like another {other} (scores "
+                           f"{score:.3f} as {other}, {matches[label].score:.3f} as {label})")
         elif matches[label].score < p.min_score:
             reasons.append(f"{label} match score {matches[label].score:.3f} below min_score {p.min_score}")
         elif p.fail_on_ambiguity and report[label]["ambiguous"]:
@@ -128,7 +132,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
     groups = {"housing": [models["left_housing"], models["right_housing"]], "horn": [models["horn"]]}
     res = match_scene(pts, groups, {"housing": 2, "horn": 1}, seed, rp, up=R_sb @ [0.0, 0.0, 1.0],
                       x_hint=R_sb @ [1.0, 0.0, 0.0], plane_clearance_mm=p.plane_clearance_mm,
-                      view_dir=camera_direction(scan))
+                      view_dir=camera_direction(scan), distinct_labels=True)
     matches: dict[str, Match] = {}
     report: dict[str, dict] = {}
     for inst in res.instances:
@@ -152,11 +156,8 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
             inst.ambiguity = 1.0 - bead.get("bead_concentration", 0.0)
             meta["rival_model"] = None
         label = inst.label
-        if label in matches:  # both housings took one name: the weaker is the mirror
-            label = "right_housing" if label == "left_housing" else "left_housing"
-            meta["relabelled"] = True
-            if label in matches:
-                continue
+        if label in matches:  # cannot happen with distinct_labels; never overwrite a match
+            continue
         T_base_part = T_bs @ T_in_part
         ambiguous = inst.ambiguity >= p.ambiguity_max
         meta.update({"ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous), "rms_mm": inst.rms_mm,
@@ -164,6 +165,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
         matches[label] = Match(label, T_base_part, inst.score, meta)
         report[label] = {"score": inst.score, "ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous),
                          "rival_model": meta.get("rival_model"), "rms_mm": inst.rms_mm, "cpu_s": inst.cpu_s,
+                         "reassigned_from": meta.get("reassigned_from"),
                          "T_base_part": T_base_part.tolist()}
     horn_deg = grip_deg = None
     if "horn" in matches:
