@@ -64,19 +64,19 @@ def test_evaluate_json_shape_and_order(tmp_path, data):
     js = tmp_path / "scores.json"
     plots = tmp_path / "plots"
     r = run("evaluate", "--train", data["train"], "--test", data["t1"], "--test", data["t0"],
-            "--methods", "gpr,contact_gpr", "--json", js, "--plots", plots)
+            "--methods", "svr,contact_gpr", "--json", js, "--plots", plots)
     assert r.exit_code == 0, r.output
     out = json.loads(js.read_text())
     assert out["tests"] == [str(data["t1"]), str(data["t0"])]
-    assert set(out["methods"]) == {"gpr", "contact_gpr"}
+    assert set(out["methods"]) == {"svr", "contact_gpr"}
     for row in out["methods"].values():
         assert {"rmse_deg", "rmse_trimmed_deg", "max_err_deg"} <= set(row)
         assert all(len(v) == 2 for v in row.values())
         assert all(t <= r_ + 1e-12 and r_ <= m + 1e-12
                    for t, r_, m in zip(row["rmse_trimmed_deg"], row["rmse_deg"], row["max_err_deg"]))
     # the order follows --test: Pose 1 (harder) first
-    assert out["methods"]["gpr"]["rmse_deg"][0] != out["methods"]["gpr"]["rmse_deg"][1]
-    for name in ("fig9_predictions.png", "fig10_log_marginal_likelihood.png"):
+    assert out["methods"]["svr"]["rmse_deg"][0] != out["methods"]["svr"]["rmse_deg"][1]
+    for name in ("fig9_predictions.png", "fig10_log_marginal_likelihood.png"):  # Fig. 10 even without gpr
         assert (plots / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Q3 + 1.5" in r.output
 

@@ -102,7 +102,7 @@ def evaluate_cmd(train_path, tests, methods, params, json_out, plots) -> None:
         write_json(ev, Path(json_out))
         console.print(f"wrote {json_out}", markup=False)
     if plots:
-        for f in write_plots(ev, Path(plots)):
+        for f in write_plots(ev, Path(plots), train_ds):
             console.print(f"wrote {f}", markup=False)
 
 
@@ -171,7 +171,7 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pos
             save(runs[0][1].fitted[name], target, METHODS[name].params(), data.train)
             console.print(f"updated {target}", markup=False)
     if plots:
-        for f in write_plots(runs[0][1], out):
+        for f in write_plots(runs[0][1], out, data.train):
             console.print(f"wrote {f}", markup=False)
     console.print(f"data, models and table3.json in {out}", markup=False)
 

@@ -125,9 +125,10 @@ def write_json(ev: Evaluation, path: Path, extra: dict | None = None) -> None:
 # --------------------------------------------------------------------------- plots
 
 
-def write_plots(ev: Evaluation, out_dir: Path) -> list[Path]:
+def write_plots(ev: Evaluation, out_dir: Path, train_ds: Dataset | None = None) -> list[Path]:
     """Fig. 9 (prediction curves, error per point, one column per test set) and Fig. 10
-    (GPR log marginal likelihood over the Matern σ and l). Returns the files written."""
+    (GPR log marginal likelihood over the Matern σ and l; a ``gpr`` is fitted on ``train_ds``
+    for it when the evaluation has none). Returns the files written."""
     import io
 
     import matplotlib
@@ -154,8 +155,9 @@ def write_plots(ev: Evaluation, out_dir: Path) -> list[Path]:
     fig.tight_layout()
     written.append(_save(fig, out_dir / "fig9_predictions.png", io))
     plt.close(fig)
-    if "gpr" in ev.fitted:
-        fig = _lml_figure(ev.fitted["gpr"], plt)
+    gpr = ev.fitted.get("gpr") or (train("gpr", train_ds) if train_ds is not None else None)
+    if gpr is not None:
+        fig = _lml_figure(gpr, plt)
         written.append(_save(fig, out_dir / "fig10_log_marginal_likelihood.png", io))
         plt.close(fig)
     return written
