@@ -207,3 +207,25 @@ def test_shipped_recipe_scans_after_the_plc_handshake(tmp_path: Path):
     code, report = Engine(loaded, plugins, tmp_path).run()
     assert code == 0, report["failure"]
     assert report["extra"]["scan"]["job"] == 1
+
+
+def test_modbus_plc_backend_drives_a_line_by_address():
+    """The hardware backend (addresses from the recipe) against servers it did not start."""
+    from earphone_plugins.cellio.backends import make_modbus_plc
+    from earphone_plugins.cellio.params import ModbusPlcParams
+
+    cell = SimCell(RegisterMap(), SimBehaviour(brace_delay_s=0.0, scan_travel_s=0.0), unit_id=7).start()
+    try:
+        params = ModbusPlcParams.model_validate(
+            {k: {"host": "127.0.0.1", "port": p, "unit_id": 7} for k, p in cell.ports.items()})
+        link = make_modbus_plc(params, None)
+        try:
+            job = link.wait_for_brace(1.0)
+            link.run_scan_axis(job, 1.0)
+            link.send_poses(job, POSES, 1.0)
+            link.report_result(job, True, 0)
+        finally:
+            link.close()
+        assert cell.peers["master"].results == [{"job_id": job, "success": True, "code": 0}]
+    finally:
+        cell.close()
