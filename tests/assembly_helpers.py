@@ -222,3 +222,25 @@ def scripted_ctx(robot, sensor, tmp_path, guard_params=None):
     ctx = RunContext(loaded, tmp_path, 0, {"robot": robot, "ft_sensor": sensor})
     ctx.guard = WrenchGuard(guard_params or GuardParams(), robot, sensor, ctx.state)
     return ctx
+
+
+class RimContact:
+    """A housing face z = 0 with a round hole (centre ``hole_xy_m``, radius ``hole_r_m``) under the horn's
+    bottom rim (radius ``rim_r_m`` round the TCP, in the tool xy plane): each rim point below the face
+    and outside the hole is pushed up by a spring. Torques about the TCP; wrench in the tool frame."""
+
+    def __init__(self, hole_xy_m, hole_r_m=0.00505, rim_r_m=0.005, stiffness_n_per_mm=20.0, n=90):
+        self.hole = np.asarray(hole_xy_m, float)
+        self.R = hole_r_m
+        a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        self.rim = np.column_stack([rim_r_m * np.cos(a), rim_r_m * np.sin(a), np.zeros(n)])
+        self.k = stiffness_n_per_mm * 1000.0 / (n / 2)
+
+    def __call__(self, robot: ScriptedRobot) -> np.ndarray:
+        pts = robot.pos + robot.rot.apply(self.rim)
+        pen = -pts[:, 2]
+        outside = np.linalg.norm(pts[:, :2] - self.hole, axis=1) > self.R
+        f = np.where((pen > 0) & outside, self.k * pen, 0.0)
+        F = np.array([0.0, 0.0, f.sum()])
+        T = np.cross(pts - robot.pos, np.column_stack([np.zeros_like(f), np.zeros_like(f), f])).sum(axis=0)
+        return np.concatenate([robot.rot.inv().apply(F), robot.rot.inv().apply(T)])

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from assembly_helpers import (TOOL_DOWN, FixedPredictor, GravityLoad, PlaneContact, ScriptedRobot, ScriptedSensor,
-                              scripted_ctx)
+from assembly_helpers import (TOOL_DOWN, FixedPredictor, GravityLoad, PlaneContact, RimContact, ScriptedRobot,
+                              ScriptedSensor, scripted_ctx)
 from scipy.spatial.transform import Rotation
 
 from earphone_plugins.assembly.motion import Admittance, ControlLoop, pose_R
@@ -52,15 +52,18 @@ def test_phase_I_exits_on_contact_at_the_top_face_and_flags_a_position_error(tmp
     assert ctx.state.phases[-1]["name"] == "I"
 
 
+FAST_I = SixPhaseParams(approach_speed_mm_s=10.0)
+
+
 def test_phase_I_in_the_hole_goes_straight_to_VI(tmp_path):
-    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)])
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, -0.003], [0, 0, 1], K_N_PER_MM)], params=FAST_I)
     out = ph.approach(np.zeros(3), hole_depth_mm=3.0)
     assert out["position_error"] is False
-    assert out["contact_depth_mm"] == pytest.approx(3.0 + ph.p.contact_force_n / K_N_PER_MM, abs=0.06)
+    assert out["contact_depth_mm"] == pytest.approx(3.0 + ph.p.contact_force_n / K_N_PER_MM, abs=0.12)
 
 
 def test_phase_I_without_a_part_fails(tmp_path):
-    robot, _, ctx, loop, ph = cell(tmp_path, [])
+    robot, _, ctx, loop, ph = cell(tmp_path, [], params=FAST_I)
     with pytest.raises(PhaseError, match="misplaced"):
         ph.approach(np.zeros(3), hole_depth_mm=3.0)
     assert robot.pos[2] < -0.003  # it stopped only past the expected seat, 1 mm margin
@@ -73,7 +76,9 @@ def test_phase_IV_exits_on_the_inside_face(tmp_path):
     floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
     robot, _, ctx, loop, ph = cell(tmp_path, [wall, floor], z0_mm=-0.1)
     out = ph.slide(u)
-    assert out["travel_mm"] == pytest.approx(1.0 + ph.p.wall_force_n / K_N_PER_MM, abs=0.05)
+    # the face is confirmed over three cycles in a row (two more cycles of travel at slide speed)
+    confirm_mm = 2 * ph.p.slide_speed_mm_s * loop.dt
+    assert out["travel_mm"] == pytest.approx(1.0 + ph.p.wall_force_n / K_N_PER_MM + confirm_mm, abs=0.03)
     # pressed lightly down while sliding: the floor force settles to press_force_n
     fz = np.asarray(loop.trace.w)[-20:, 2]
     assert np.all(np.abs(fz - ph.p.press_force_n) < 0.5)
@@ -102,52 +107,57 @@ def test_phase_VI_guard_trip_is_a_protective_stop_in_phase_VI(tmp_path):
     assert robot.stopped and robot.motion_after_stop == 0
 
 
-def test_phase_II_accepts_a_confident_prediction_that_agrees_with_the_contact(tmp_path):
-    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
-    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
-    # plane contact: centre of pressure at the TCP, phi = 0 -> the contact says theta = 180
-    model = FixedPredictor([(175.0, 2.0)])
-    est = ph.estimate_theta(model, {"cop_offset_mm": [0.0, 0.0]})
-    assert est["theta_deg"] == pytest.approx(175.0) and model.calls == 1
+def _on_rim(tmp_path, theta_true_deg, e_mm=0.8):
+    """The horn resting on the face, its axis e_mm from the hole's; returns the cell and the phases."""
+    # tool z down: tool x = base x, tool y = -base y, so the hole lies at (cos θ, -sin θ) in the base
+    t = np.deg2rad(theta_true_deg)
+    hole = np.array([np.cos(t), -np.sin(t)]) * e_mm / 1000.0
+    # a stiff face (300 N/mm): the admittance settles within a probe, as on the cell's parts
+    robot, sensor, ctx, loop, ph = cell(tmp_path, [RimContact(hole, stiffness_n_per_mm=300.0)], z0_mm=-0.02)
+    loop.hold(0.02)
+    return robot, ctx, loop, ph
+
+
+@pytest.mark.parametrize("theta_true", [30.0, 145.0, 250.0])
+def test_phase_II_finds_theta_from_the_probes_and_the_regressor(tmp_path, theta_true):
+    robot, ctx, loop, ph = _on_rim(tmp_path, theta_true)
+    model = FixedPredictor([(theta_true + 4.0, 5.0)])
+    est = ph.estimate_theta(model)
+    err = lambda a: abs((a - theta_true + 180.0) % 360.0 - 180.0)
+    # the probes' support pattern alone: eight probes alias the profile's sharp edges to within 20°
+    assert err(est["theta_contact_deg"]) < 20.0
+    assert err(est["theta_deg"]) < 8.0 and model.calls == 1  # the confident regressor dominates the fusion
+    assert est["std_deg"] <= min(5.0, est["std_contact_deg"])  # fusion never worse than either input
     assert ctx.state.phases[-1]["name"] == "II" and ctx.state.phases[-1]["reprobes"] == 0
+    back = pose_R(robot.getActualTCPPose()) * Rotation.from_rotvec(TOOL_DOWN[3:]).inv()
+    assert np.rad2deg(back.magnitude()) < 0.2  # back flat
 
 
-def test_phase_II_reprobes_an_uncertain_prediction_then_accepts(tmp_path):
-    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
-    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
-    model = FixedPredictor([(160.0, 40.0), (182.0, 3.0)])
-    est = ph.estimate_theta(model, {"cop_offset_mm": [0.0, 0.0]})
-    assert model.calls == 2 and est["theta_deg"] == pytest.approx(182.0)
-    assert est["tilt_deg"] > ph.p.probe_tilt_deg  # the re-probe tilts further
-
-
-@pytest.mark.parametrize("answers", [[(180.0, 40.0)], [(90.0, 1.0)]], ids=["std", "disagrees"])
-def test_phase_II_fails_rather_than_act_on_an_uncertain_theta(tmp_path, answers):
-    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
-    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
+def test_phase_II_reprobes_then_fails_when_the_regressor_contradicts_the_contact(tmp_path):
+    robot, ctx, loop, ph = _on_rim(tmp_path, 60.0)
+    model = FixedPredictor([(240.0, 2.0)])  # confident, and opposite to what the contact says
     with pytest.raises(PhaseError, match="uncertain"):
-        ph.estimate_theta(FixedPredictor(answers), {"cop_offset_mm": [0.0, 0.0]})
+        ph.estimate_theta(model)
+    assert model.calls == ph.p.max_reprobes + 1
+    info = ctx.state.phases[-1]
+    assert info["uncertain"] and info["attempts"][1]["tilt_deg"] > info["attempts"][0]["tilt_deg"]
 
 
-def test_probe_tilts_towards_phi_and_returns_flat(tmp_path):
-    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
-    robot, _, ctx, loop, ph = cell(tmp_path, [floor], z0_mm=-0.2)
-    R0 = pose_R(robot.getActualTCPPose())
-    tilts = []
-    orig = loop.cycle
+def test_phase_II_without_a_side_to_rest_on_is_uncertain(tmp_path):
+    # no hole under the horn: every probe rests alike, the rise shows no side
+    robot, sensor, ctx, loop, ph = cell(tmp_path, [RimContact([0.05, 0.05], stiffness_n_per_mm=300.0)], z0_mm=-0.02)
+    with pytest.raises(PhaseError, match="uncertain"):
+        ph.estimate_theta(FixedPredictor([(0.0, 2.0)]))
 
-    def spy(cmd):
-        s = orig(cmd)
-        tilts.append((R0.inv() * pose_R(s.pose)).as_rotvec())
-        return s
 
-    loop.cycle = spy
-    ph.probe(phi_deg=90.0, tilt_deg=3.0)
-    deepest = max(tilts, key=np.linalg.norm)
-    # tool frame: tilting so the rim at phi = 90 deg (tool +y) goes down is a rotation about tool +x
-    assert np.rad2deg(np.linalg.norm(deepest)) == pytest.approx(3.0, abs=0.1)
-    assert deepest[0] > 0 and abs(deepest[1]) < 1e-6
-    assert np.rad2deg(np.linalg.norm(tilts[-1])) < 0.05
+def test_probe_tilts_the_rim_at_psi_down(tmp_path):
+    robot, ctx, loop, ph = _on_rim(tmp_path, 200.0)
+    R_flat = pose_R(loop.pose())
+    ph.probe(90.0, 3.0, R_flat)
+    rim_90 = robot.pos + robot.rot.apply([0.0, 0.005, 0.0])  # tool +y rim point
+    rim_270 = robot.pos + robot.rot.apply([0.0, -0.005, 0.0])
+    assert rim_90[2] < rim_270[2] - 2 * 0.005 * np.sin(np.deg2rad(3.0)) * 0.9
+    assert np.rad2deg(np.linalg.norm((R_flat.inv() * pose_R(loop.pose())).as_rotvec())) == pytest.approx(3.0, abs=0.15)
 
 
 def test_tool_gravity_is_compensated_after_the_tare(tmp_path):

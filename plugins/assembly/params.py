@@ -69,6 +69,8 @@ class SixPhaseParams(StrictModel):
                                  "travel round the rim)")
     theta_std_unknown_deg: float = Field(20.0, gt=0, le=180, description="std assumed for a regressor that gives "
                                          "none (svr)")
+    theta_contact_std_max_deg: float = Field(45.0, gt=0, le=180, description="max std of the contact estimate "
+                                             "alone (a support pattern with no clear side is uncertain)")
     theta_contact_floor_deg: float = Field(3.0, ge=0, le=45, description="added to the contact estimate's std")
     min_support_rise_mm: float = Field(0.03, ge=0, le=1, description="the TCP must rise this much more where the "
                                        "rim rests than where it dips, else the contact shows no side (uncertain)")

@@ -205,12 +205,17 @@ class Phases:
         for attempt in range(p.max_reprobes + 1):
             tilt = p.probe_tilt_deg * (1.0 + 0.5 * attempt)
             zs = [0.0] * len(psi)
+            hold = self._force_mode(np.zeros(6), w_d, Z_ONLY)
+            for _ in range(max(1, int(round(p.probe_settle_s / self.loop.dt)))):
+                self.loop.cycle(hold)
+            z_flat = float(np.mean([self.loop.cycle(hold).pose[2] for _ in range(3)]) * 1000.0)
             for k in range(len(psi)):
                 self.probe(p.probe_directions_deg[k], tilt, R_flat)
-                zs[k] = self.last_probe_z_mm
+                zs[k] = self.last_probe_z_mm - z_flat  # the rise against the flat contact just before
                 if p.probe_via_flat:  # each probe starts flat: no drift in the sense of travel round the rim
                     self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.2, settle_s=0.01,
                                    pivot_m=self._pivot)
+                    z_flat = float(np.mean([self.loop.cycle(hold).pose[2] for _ in range(3)]) * 1000.0)
             self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
             z = np.asarray(zs)
             h = np.sum((z - z.mean()) * np.exp(1j * psi))
@@ -231,7 +236,8 @@ class Phases:
                        % 360.0)
             sd = float(1.0 / np.sqrt(wr + wc))
             rise = float(np.ptp(z))
-            ok = disagree <= p.theta_spread_max_deg and sd <= p.theta_std_max_deg and rise >= p.min_support_rise_mm
+            ok = (disagree <= p.theta_spread_max_deg and sd <= p.theta_std_max_deg and rise >= p.min_support_rise_mm
+                  and sd_c <= p.theta_contact_std_max_deg)
             tries.append({"theta_deg": th, "std_deg": sd, "theta_regressor_deg": th_r, "std_regressor_deg": sd_r,
                           "theta_contact_deg": th_c, "std_contact_deg": sd_c, "disagree_deg": disagree,
                           "tilt_deg": tilt, "support_rise_mm": rise, "wrench_phi": np.round(W_phi, 4).tolist(),
@@ -244,7 +250,8 @@ class Phases:
         raise PhaseError("II", f"θ uncertain after {len(tries)} probe set(s): regressor {last['theta_regressor_deg']:.1f}° "
                          f"± {last['std_regressor_deg']:.1f}°, contact {last['theta_contact_deg']:.1f}° "
                          f"± {last['std_contact_deg']:.1f}° (disagree {last['disagree_deg']:.1f}°, max "
-                         f"{p.theta_spread_max_deg}°; fused std max {p.theta_std_max_deg}°; support rise "
+                         f"{p.theta_spread_max_deg}°; fused std max {p.theta_std_max_deg}°, contact std max "
+                         f"{p.theta_contact_std_max_deg}°; support rise "
                          f"{last['support_rise_mm']:.3f} mm, min {p.min_support_rise_mm} mm)")
 
     def rotate_to(self, R_target: Rotation, speed_deg_s: float, w_d=None, axes=None, lift_mm: float = 0.0,
