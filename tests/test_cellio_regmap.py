@@ -107,3 +107,21 @@ def test_installed_pymodbus_is_in_the_tested_range():
 
     require_pymodbus()
     assert pymodbus.__version__.startswith("3.16")
+
+
+def test_hardware_doc_cell_block_validates():
+    """The `cell:` block shown in docs/hardware.md is a valid configuration of the cellio backends."""
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    from earphone_plugins.cellio.params import ModbusPlcParams, NetFtParams, UrRtdeParams
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "hardware.md").read_text()
+    block = re.search(r"```yaml\n(cell:.*?)```", text, re.S).group(1)
+    cell = yaml.safe_load(block)["cell"]
+    assert UrRtdeParams.model_validate(cell["robot"]["params"]).payload_kg == 0.35
+    assert NetFtParams.model_validate(cell["ft_sensor"]["params"]).bias_on_start
+    plc = ModbusPlcParams.model_validate(cell["plc"]["params"])
+    assert plc.slave.host == "192.168.1.21" and plc.timing.heartbeat_timeout_s == 3.0
