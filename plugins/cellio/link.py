@@ -9,6 +9,7 @@ The requester checks at the start of the next exchange that the acknowledge is c
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 
 from pipeline_core.errors import InfrastructureError, StageFailed
@@ -18,6 +19,7 @@ from .params import LinkTiming
 from .peer import ModbusPeer
 from .regmap import PeerStatus, RegisterMap, encode_poses, fault_name, status_name
 
+LATENCY_KEEP = 100_000
 #: result_code of a job the PC took but could not finish (the run ended with an error)
 ABORTED_RESULT_CODE = 0xFFFF
 
@@ -35,7 +37,7 @@ class ModbusPlcLink(PlcLink):
         self._blocks = {p: regmap.block_pdu(p) for p in PEER_NAMES}
         self.last_job_id = 0
         self.open_job_id: int | None = None  # taken from the master PLC, result not yet reported
-        self.latencies_s: dict[str, list[float]] = {}
+        self.latencies_s: dict[str, deque[float]] = {}  # per handshake kind, the last LATENCY_KEEP
         try:
             for key, label in PEER_NAMES.items():
                 host, port, unit = endpoints[key]
@@ -95,7 +97,7 @@ class ModbusPlcLink(PlcLink):
                               f"wait_for_brace (the scanner stage puts it in the 'job' artifact)")
 
     def _timed(self, name: str, t0: float) -> None:
-        self.latencies_s.setdefault(name, []).append(time.perf_counter() - t0)
+        self.latencies_s.setdefault(name, deque(maxlen=LATENCY_KEEP)).append(time.perf_counter() - t0)
 
     # ------------------------------------------------------------------ PlcLink
     def wait_for_brace(self, timeout_s: float) -> int:
