@@ -8,8 +8,8 @@ simulated cell is installed, scans of its ``sim_laser`` (random housing pose pre
 methods get the same instance points (support plane removed, clustered); the baseline is also
 given the correct model (left or right), so it does not pay for telling the two apart, and the
 model surface a top-down scanner sees (see ``_model_pcd``).
-Time per housing is CPU time of this single-threaded process (``time.process_time``, robust to
-other jobs on a shared machine): ours = its instance's registration + its share of the scan
+Time per housing is reported as CPU time of this single-threaded process (``time.process_time``,
+robust to other jobs on a shared machine; the 50 ms target is read on it) and as wall time: ours = its instance's registration + its share of the scan
 preprocessing (plane fit and clustering, divided by the three parts); baseline = its registration.
 """
 
@@ -116,12 +116,12 @@ def run(n_scans: int, n_sim: int, n_baseline: int) -> dict:
     for source, seed, scan, T_bs, truth, disp_deg in [*synthetic_cases(n_scans), *sim_cases(n_sim)]:
         poses, rep = match_brace(scan, models, SurfaceMatchParams(min_score=0.0), "left", seed, T_bs)
         rows["horn"].setdefault(source, []).append(abs((poses.horn_dispensing_deg - disp_deg + 180) % 360 - 180))
-        pre = rep["preprocess_s"] / 3
+        pre, pre_wall = rep["preprocess_s"] / 3, rep["preprocess_wall_s"] / 3
         for label, T_true in truth.items():
             m = poses.matches[label]
             err = (np.linalg.norm(m.T_base_part[:3, 3] - T_true[:3, 3]),
                    rotation_angle_deg(m.T_base_part[:3, :3], T_true[:3, :3]))
-            rows["ours"].setdefault(source, []).append((*err, m.meta["cpu_s"] + pre))
+            rows["ours"].setdefault(source, []).append((*err, m.meta["cpu_s"] + pre, m.meta["wall_s"] + pre_wall))
         if seed >= n_baseline:
             continue
         # baseline on the same instance points, in the same plane frame, with the right model
@@ -136,12 +136,12 @@ def run(n_scans: int, n_sim: int, n_baseline: int) -> dict:
             label = min(truth, key=lambda k: np.linalg.norm((np.linalg.inv(T_bs) @ truth[k])[:3, 3]
                                                             - inst.T_in_part[:3, 3]))
             T_true_P = np.linalg.inv(res.T_in_P) @ np.linalg.inv(T_bs) @ truth[label]
-            t0 = time.process_time()
+            t0, w0 = time.process_time(), time.perf_counter()
             T_P = baseline_register(pcds[label], cl, seed)
-            wall = time.process_time() - t0
+            cpu, wall = time.process_time() - t0, time.perf_counter() - w0
             del T_true_in
             err = (np.linalg.norm(T_P[:3, 3] - T_true_P[:3, 3]), rotation_angle_deg(T_P[:3, :3], T_true_P[:3, :3]))
-            rows["baseline"].setdefault(source, []).append((*err, wall))
+            rows["baseline"].setdefault(source, []).append((*err, cpu, wall))
     return rows
 
 
@@ -149,7 +149,8 @@ def _stats(a: list[tuple[float, float, float]]) -> dict:
     x = np.array(a)
     ok = (x[:, 0] <= 0.1) & (x[:, 1] <= 0.5)
     return {"n": len(x), "t_med": np.median(x[:, 0]), "t_max": x[:, 0].max(), "r_med": np.median(x[:, 1]),
-            "r_max": x[:, 1].max(), "ms_med": 1e3 * np.median(x[:, 2]), "ok": ok.mean()}
+            "r_max": x[:, 1].max(), "ms_med": 1e3 * np.median(x[:, 2]), "wall_med": 1e3 * np.median(x[:, 3]),
+            "ok": ok.mean()}
 
 
 def main(argv=None) -> None:
@@ -167,12 +168,13 @@ def main(argv=None) -> None:
     targets = {"t_med": "<= 0.05", "t_max": "<= 0.1", "r_med": "<= 0.2", "r_max": "<= 0.5", "ms_med": "<= 50",
                "ok": "1.0"}
     names = {"t_med": "median transl. mm", "t_max": "worst transl. mm", "r_med": "median rot. deg",
-             "r_max": "worst rot. deg", "ms_med": "median CPU ms/housing", "ok": "within 0.1mm & 0.5deg",
+             "r_max": "worst rot. deg", "ms_med": "median CPU ms/housing", "wall_med": "median wall ms/housing",
+             "ok": "within 0.1mm & 0.5deg",
              "n": "housings"}
     for source in rows["ours"]:
         o = _stats(rows["ours"][source])
         b = _stats(rows["baseline"][source]) if rows["baseline"].get(source) else None
-        for k in ("n", "t_med", "t_max", "r_med", "r_max", "ms_med", "ok"):
+        for k in ("n", "t_med", "t_max", "r_med", "r_max", "ms_med", "wall_med", "ok"):
             bv = f"{b[k]:10.4g}" if b else f"{'-':>10}"
             ratio = f"{o[k] / b[k]:10.3g}" if b and b[k] else f"{'-':>10}"
             print(f"{source:10} {names[k]:22} {o[k]:10.4g} {bv} {ratio}  {targets.get(k, '')}")

@@ -37,6 +37,7 @@ class SceneMatch:
     clusters: list[Cluster]
     preprocess_s: float
     rejected: list[str] = field(default_factory=list)
+    preprocess_wall_s: float = 0.0
 
 
 def _fits(cluster: Cluster, model: SurfaceModel, area_tol: float) -> bool:
@@ -63,7 +64,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
     """
     p = params or RegistrationParams()
     rng = np.random.default_rng(seed)
-    t0 = time.process_time()
+    t0, w0 = time.process_time(), time.perf_counter()
     if len(points_mm) > max_points:  # a deterministic stride keeps the scan's even density
         points_mm = points_mm[:: int(np.ceil(len(points_mm) / max_points))]
     if use_plane:
@@ -75,7 +76,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
     if view_dir is not None:
         p = replace(p, view_dir_P=T_in_P[:3, :3].T @ (np.asarray(view_dir, float) / np.linalg.norm(view_dir)))
     clusters = cluster_instances(points_mm, T_in_P, plane_clearance_mm=plane_clearance_mm)
-    pre_s = time.process_time() - t0
+    pre_s, pre_wall_s = time.process_time() - t0, time.perf_counter() - w0
     instances: list[InstanceMatch] = []
     rejected: list[str] = []
     used: set[int] = set()
@@ -89,8 +90,9 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                     cand.append(sub)
         regs: list[tuple[Registration, Cluster, float]] = []
         for c in cand:
-            t1 = time.process_time()
+            t1, w1 = time.process_time(), time.perf_counter()
             reg, _ = match_cluster(models, c.points_P_mm, rng, p)
+            reg.meta["wall_s"] = time.perf_counter() - w1
             regs.append((reg, c, time.process_time() - t1))
         regs.sort(key=lambda r: -r[0].score)
         if distinct_labels and len(models) > 1:  # one instance per model (left, right housing)
@@ -111,7 +113,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                 label=reg.model, T_in_part=T_in_P @ reg.T_P_part, score=reg.score,
                 ambiguity=float(reg.meta.get("ambiguity", 0.0)), rms_mm=reg.rms_mm, cluster=c.index, cpu_s=wall,
                 meta={"rival_model": reg.meta.get("rival_model"), "points": reg.meta.get("points"),
-                      "reassigned_from": reg.meta.get("reassigned_from"),
+                      "reassigned_from": reg.meta.get("reassigned_from"), "wall_s": reg.meta.get("wall_s"),
                       "model_coverage": reg.meta.get("model_coverage"), "scene_coverage": reg.meta.get("scene_coverage"),
                       "footprint_area_mm2": c.footprint_area_mm2},
             ))
@@ -120,7 +122,7 @@ def match_scene(points_mm: np.ndarray, groups: dict[str, list[SurfaceModel]], co
                             f"({len(clusters)} clusters above the support plane, "
                             f"footprints {[round(c.footprint_area_mm2) for c in clusters]} mm^2; "
                             f"model footprint {round(models[0].footprint_area_mm2)} mm^2)")
-    return SceneMatch(instances, T_in_P, clusters, pre_s, rejected)
+    return SceneMatch(instances, T_in_P, clusters, pre_s, rejected, pre_wall_s)
 
 
 def split_by_height(cluster: Cluster, model: SurfaceModel, area_tol: float, index: int,

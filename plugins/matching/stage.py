@@ -161,7 +161,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
         T_base_part = T_bs @ T_in_part
         ambiguous = inst.ambiguity >= p.ambiguity_max
         meta.update({"ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous), "rms_mm": inst.rms_mm,
-                     "cpu_s": inst.cpu_s})
+                     "cpu_s": inst.cpu_s, "wall_s": inst.meta.get("wall_s")})
         matches[label] = Match(label, T_base_part, inst.score, meta)
         report[label] = {"score": inst.score, "ambiguity": inst.ambiguity, "ambiguous": bool(ambiguous),
                          "rival_model": meta.get("rival_model"), "rms_mm": inst.rms_mm, "cpu_s": inst.cpu_s,
@@ -179,6 +179,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
             report["side_rule"] = {"side": side, "target_deg": dispensing_target_deg(matches[housing].T_base_part, side),
                                    "gripper_rotation_deg": grip_deg}
     report["preprocess_s"] = res.preprocess_s
+    report["preprocess_wall_s"] = res.preprocess_wall_s
     reasons = _fail_reasons(matches, report, p, res.rejected)
     if reasons:
         report["failure"] = reasons
