@@ -67,6 +67,9 @@ class SixPhaseParams(StrictModel):
         description="tool-frame sides the probes tilt down, equally spaced (0/180: about ∓y, 90/270: about ±x)")
     probe_via_flat: bool = Field(True, description="return flat between probes (removes a bias in the sense of "
                                  "travel round the rim)")
+    probe_flat_reference_each: bool = Field(
+        False, description="measure each probe's rise against the flat contact just before it (soft parts that "
+        "keep settling) instead of the one before the first probe")
     theta_std_unknown_deg: float = Field(20.0, gt=0, le=180, description="std assumed for a regressor that gives "
                                          "none (svr)")
     theta_contact_std_max_deg: float = Field(45.0, gt=0, le=180, description="max std of the contact estimate "

@@ -211,11 +211,12 @@ class Phases:
             z_flat = float(np.mean([self.loop.cycle(hold).pose[2] for _ in range(3)]) * 1000.0)
             for k in range(len(psi)):
                 self.probe(p.probe_directions_deg[k], tilt, R_flat)
-                zs[k] = self.last_probe_z_mm - z_flat  # the rise against the flat contact just before
+                zs[k] = self.last_probe_z_mm - z_flat  # the rise against the flat contact
                 if p.probe_via_flat:  # each probe starts flat: no drift in the sense of travel round the rim
                     self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.2, settle_s=0.01,
                                    pivot_m=self._pivot)
-                    z_flat = float(np.mean([self.loop.cycle(hold).pose[2] for _ in range(3)]) * 1000.0)
+                    if p.probe_flat_reference_each:
+                        z_flat = float(np.mean([self.loop.cycle(hold).pose[2] for _ in range(3)]) * 1000.0)
             self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
             z = np.asarray(zs)
             h = np.sum((z - z.mean()) * np.exp(1j * psi))
