@@ -75,7 +75,7 @@ def test_metre_scene_is_caught_and_can_be_declared(one_housing):
     assert np.linalg.norm(T[:3, 3] - T_true[:3, 3] / 1000.0) < 1e-4  # metres, like the scene file
 
 
-def test_heightmap_16bit_png_and_npy(one_housing, tmp_path):
+def test_heightmap_16bit_png_tiff_and_npy(one_housing, tmp_path):
     from PIL import Image
 
     d, _, scan = one_housing
@@ -83,8 +83,10 @@ def test_heightmap_16bit_png_and_npy(one_housing, tmp_path):
     height = np.where(np.isfinite(z), 130.0 - z, np.nan)  # mm above a reference below the brace
     counts = np.where(np.isfinite(height), np.round(height / 0.002), 0).astype(np.uint16)
     Image.fromarray(counts).save(tmp_path / "h.png")
+    Image.fromarray(counts).save(tmp_path / "h.tif")
     np.save(tmp_path / "h.npy", height)
-    for name, extra in (("h.png", ["--z-resolution", "0.002"]), ("h.npy", [])):
+    for name, extra in (("h.png", ["--z-resolution", "0.002"]), ("h.tif", ["--z-resolution", "0.002"]),
+                        ("h.npy", [])):
         r = invoke("--model", d / "housing.stl", "--scene", tmp_path / name, "--resolution", 0.1, "--pitch", 0.2,
                    *extra, "--json", tmp_path / f"{name}.json")
         assert r.exit_code == 0, (name, r.output)
