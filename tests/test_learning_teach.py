@@ -17,7 +17,7 @@ pytest.importorskip("mujoco")
 
 from earphone_plugins.learning.angles import err_deg  # noqa: E402
 from earphone_plugins.learning.cellrun import open_cell, pick_horn, run_teach  # noqa: E402
-from earphone_plugins.learning.contact_gpr import contact_angle_deg, contact_point  # noqa: E402
+from earphone_plugins.learning.contact_gpr import contact_angle_deg  # noqa: E402
 from earphone_plugins.learning.dataset import load_dataset  # noqa: E402
 from earphone_plugins.learning.teach import TeachParams, teach, teach_tcp_pose  # noqa: E402
 from pipeline_core.errors import SafetyStop  # noqa: E402
@@ -183,11 +183,13 @@ def test_scripted_outliers_show_in_the_data(cell):
     robot, sensor = b["robot"], b["ft_sensor"]
     pick_horn(robot, T_N, 0.05)
     clean = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0))
-    flat = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0, non_point_prob=1.0))
+    off = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0, non_point_prob=1.0))
     drag = teach(robot, sensor, T_H, TeachParams(n_points=2, spacing_deg=180.0, interference_prob=1.0))
-    assert clean.kind == ["point"] * 2 and flat.kind == ["flat"] * 2 and drag.kind == ["interference"] * 2
-    # a flat press moves the centre of pressure off the rim; a drag adds a lateral force
-    r = lambda res: np.linalg.norm(contact_point(res.wrench, 0.060)[:, :2], axis=1)  # noqa: E731
-    assert np.all(r(flat) < 0.8 * r(clean))
+    assert clean.kind == ["point"] * 2 and off.kind == ["off_point"] * 2 and drag.kind == ["interference"] * 2
+    # θ' stays the taught geometry; a mis-tilted press touches ~50° beside it, a drag adds a lateral force
+    np.testing.assert_allclose(err_deg(off.theta_deg, clean.theta_deg), 0.0, atol=2.0)
+    psi = lambda res: contact_angle_deg(res.wrench, 0.060)  # noqa: E731
+    assert np.all(err_deg(psi(clean), clean.theta_deg + 180.0) < 15.0)
+    assert np.all(err_deg(psi(off), off.theta_deg + 180.0) > 30.0)
     lateral = lambda res: np.linalg.norm(res.wrench[:, :2], axis=1)  # noqa: E731
     assert np.all(lateral(drag) > lateral(clean) + 0.3)

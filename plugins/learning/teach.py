@@ -24,8 +24,10 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
      loop); hold |F| at the threshold with an admittance on z_H
      (speedL ∝ force error) and average ``settle_samples`` samples while holding;
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
-A fraction ``non_point_prob`` of points is pressed nearly flat instead (``non_point_tilt_frac`` of
-the tilt, seeded): a non-point contact; a
+A fraction ``non_point_prob`` of points is pressed mis-tilted (the tilt turned by
+±``non_point_skew_deg``, seeded): the rim touches beside the taught point, so the wrench is not
+that of the taught point contact (a flat press would be the other way, but it chatters in the
+simulated contact); a
 fraction ``interference_prob`` is dragged along the rim while recorded: an interference. These are
 the outliers the paper reports, so scripted data carry them as taught data do.
 Operator (hardware): per point the operator guides the robot in freedrive (``teachMode``) into
@@ -74,10 +76,9 @@ class TeachParams(StrictModel):
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
     sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
     non_point_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that a point is pressed "
-                                  "with the horn nearly flat: a non-point contact, the paper's outlier")
-    non_point_tilt_frac: float = Field(0.1, gt=0, lt=1, description="tilt of a non-point press, as a fraction "
-                                       "of tilt_deg (near flat: the face meets the rim over a patch; fully flat "
-                                       "presses chatter in the simulated contact)")
+                                  "mis-tilted, so the contact is not the taught point contact: the paper's outlier")
+    non_point_skew_deg: float = Field(50.0, gt=0, lt=180, description="how far (±, seeded) the tilt of such a "
+                                      "press is turned about the horn axis: the rim touches beside φ")
     interference_prob: float = Field(0.0, ge=0, le=1, description="scripted: probability that the horn is dragged "
                                      "sideways while its wrench is recorded: an interference, the paper's other outlier")
     interference_speed_mm_s: float = Field(0.5, gt=0, le=10, description="speed of that sideways drag")
@@ -93,7 +94,7 @@ class TeachResult:
     phi_deg: list[float]
     skipped: list[dict] = field(default_factory=list)
     tare: list[dict] = field(default_factory=list)
-    kind: list[str] = field(default_factory=list)  # point / flat / interference (scripted) / operator
+    kind: list[str] = field(default_factory=list)  # point / off_point / interference (scripted) / operator
 
 
 # --------------------------------------------------------------------------- geometry
@@ -127,11 +128,14 @@ def T_mm_to_pose(T) -> list[float]:
     return [*(np.asarray(T[:3, 3], float) / 1e3).tolist(), *_matrix_to_rotvec(T[:3, :3]).tolist()]
 
 
-def teach_tcp_pose(T_base_H: np.ndarray, phi_deg: float, p: TeachParams, height_mm: float) -> list[float]:
-    """TCP pose putting the horn over contact point φ, tilted, ``height_mm`` above the top face."""
+def teach_tcp_pose(T_base_H: np.ndarray, phi_deg: float, p: TeachParams, height_mm: float,
+                   tilt_skew_deg: float = 0.0) -> list[float]:
+    """TCP pose putting the horn over contact point φ, tilted (towards φ + ``tilt_skew_deg``),
+    ``height_mm`` above the top face."""
     phi = np.deg2rad(phi_deg)
     d = np.array([np.cos(phi), np.sin(phi), 0.0])
-    R_H_tool = _axis_rot([-np.sin(phi), np.cos(phi), 0.0], np.deg2rad(p.tilt_deg)) @ R_DOWN
+    a = phi + np.deg2rad(tilt_skew_deg)
+    R_H_tool = _axis_rot([-np.sin(a), np.cos(a), 0.0], np.deg2rad(p.tilt_deg)) @ R_DOWN
     bottom_H = p.offset_mm * d + np.array([0.0, 0.0, height_mm])
     tcp_H = bottom_H - R_H_tool @ np.array([0.0, 0.0, p.tcp_to_horn_bottom_mm])
     T = np.eye(4)
@@ -254,7 +258,6 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
         raise UserInputError(f"--mode must be scripted or operator, got {mode!r}")
     watch = _Watch(robot, sensor, p)
     rng = np.random.default_rng(p.seed)
-    flat = p.model_copy(update={"tilt_deg": p.tilt_deg * p.non_point_tilt_frac})
     W, th, pts, phis, skipped, tares, kinds = [], [], [], [], [], [], []
     offset = np.zeros(6)
     if mode == "operator":
@@ -263,15 +266,16 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
         phi = (p.start_deg + k * p.spacing_deg) % 360.0
         kind = "point"
         if mode == "scripted":
-            pk = p
+            skew = 0.0
             if p.non_point_prob > 0 and rng.random() < p.non_point_prob:
-                pk, kind = flat, "flat"
-            hover = teach_tcp_pose(T_base_H, phi, pk, p.hover_mm)
+                skew = p.non_point_skew_deg * (1.0 if rng.random() < 0.5 else -1.0)
+                kind = "off_point"
+            hover = teach_tcp_pose(T_base_H, phi, p, p.hover_mm, skew)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
             sensor.bias()
             offset = watch.hold(p.tare_samples)  # what the one-sample device bias left
             tares.append({"point": k, "tcp_pose": robot.getActualTCPPose(), "residual": offset.round(6).tolist()})
-            if not _descend(robot, watch, T_base_H, pk):
+            if not _descend(robot, watch, T_base_H, p):
                 skipped.append({"point": k, "phi_deg": phi, "reason": f"no contact within {p.max_travel_mm} mm"})
                 robot.moveL(hover, p.move_speed_m_s, 0.5)
                 _tick(progress, k, p.n_points)
@@ -282,7 +286,7 @@ def teach(robot, sensor, T_base_H: np.ndarray, p: TeachParams, *, mode: str = "s
                 tangent = np.array([-np.sin(np.deg2rad(phi)), np.cos(np.deg2rad(phi)), 0.0]) * sign
                 drag = T_base_H[:3, :3] @ tangent * p.interference_speed_mm_s / 1e3
                 kind = "interference"
-            w = _press_hold(robot, watch, T_base_H, pk, drag) - offset
+            w = _press_hold(robot, watch, T_base_H, p, drag) - offset
             theta = theta_prime_deg(robot.getActualTCPPose(), T_base_H, p)
             robot.moveL(hover, p.move_speed_m_s, 0.5)
         else:
