@@ -126,20 +126,37 @@ class SixPhaseExecutor:
         loop.tare()  # sensor tared in free space, tool still, right before contact
         ctx.record_phase("transfer", t1, robot.robot_time_s())
 
-        contact = ph.approach(origin, hole_depth)
-        meta: dict = {"phase_I": {k: v for k, v in contact.items() if k != "wrench"}}
+        meta: dict = {"insert_attempts": 0}
         theta = None
-        if contact["position_error"]:
-            est = ph.estimate_theta(model)
-            theta = est["theta_deg"]
-            ctx.state.theta_deg = theta
-            meta["phase_II"] = {k: v for k, v in est.items() if k != "attempts"}
-            meta["phase_II"]["attempts"] = len(est["attempts"])
-            u = ph.rotate_theta(theta)
-            R_untilted = ph.tilt(u)
-            meta["phase_IV"] = ph.slide(u)
-            meta["phase_V"] = ph.align(R_place, u, R_untilted)
-        seat = ph.insert(origin, hole_depth)
+        for attempt in range(p.max_insert_attempts):
+            meta["insert_attempts"] = attempt + 1
+            if attempt:  # lift off where the horn is and start again from phase I (a fresh position error)
+                loop.set_phase("retry")
+                pose = loop.pose()
+                loop.move_to(make_pose([pose[0], pose[1], p.approach_height_mm * MM], R_place), p.grasp_speed_mm_s,
+                             tol_mm=0.02, tol_deg=0.05)
+            try:
+                contact = ph.approach(origin, hole_depth)
+                meta["phase_I"] = {k: v for k, v in contact.items() if k != "wrench"}
+                if contact["position_error"]:
+                    est = ph.estimate_theta(model)
+                    theta = est["theta_deg"]
+                    ctx.state.theta_deg = theta
+                    meta["phase_II"] = {k: v for k, v in est.items() if k != "attempts"}
+                    meta["phase_II"]["attempts"] = len(est["attempts"])
+                    u = ph.rotate_theta(theta)
+                    R_untilted = ph.tilt(u)
+                    meta["phase_IV"] = ph.slide(u)
+                    meta["phase_V"] = ph.align(R_place, u, R_untilted)
+                seat = ph.insert(origin, hole_depth)
+            except PhaseError as exc:
+                if exc.phase in ("IV", "V") and attempt + 1 < p.max_insert_attempts:
+                    meta.setdefault("retries", []).append(str(exc))
+                    continue
+                raise
+            if abs(-seat["pose"][2] / MM - hole_depth) <= p.seat_tol_mm or attempt + 1 >= p.max_insert_attempts:
+                break
+            meta.setdefault("retries", []).append(f"shallow seat at {-seat['pose'][2] / MM:.3f} mm")
         ctx.state.cycle_end_s = seat["t_seated_s"]
         # success check: depth, axes, peak force (all in {H})
         depth = float(-seat["pose"][2] / MM)

@@ -116,6 +116,8 @@ class SixPhaseParams(StrictModel):
     seat_speed_mm_s: float = Field(3.0, gt=0, le=50, description="phase VI speed in the seat zone")
     insert_force_n: float = Field(8.0, gt=0, le=100, description="phase VI exit: axial force at the seat")
     peak_force_limit_n: float = Field(50.0, gt=0, le=400, description="success check: peak |F| of the cycle")
+    max_insert_attempts: int = Field(2, ge=1, le=5, description="phases I-VI are retried from where the horn is "
+                                     "when phase IV/V fails or phase VI seats shallow (the horn still on the face)")
     retract_mm: float = Field(10.0, ge=0, le=200, description="lift after releasing the horn")
     gains: AdmittanceGains = Field(default_factory=AdmittanceGains)
     plc_timeout_s: float = Field(1.0, gt=0, le=30, description="timeout of the PLC pose handshake")
