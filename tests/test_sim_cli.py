@@ -105,3 +105,15 @@ def test_sim_package_imports_without_heavy_libraries():
             "bad = [m for m in ('mujoco', 'open3d') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ))
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_line_scan_waits_for_the_plc_and_reports_its_job(tmp_path):
+    pytest.importorskip("pymodbus")
+    recipe = ROOT / "recipes" / "cellio_sim_scan.yaml"
+    if not recipe.exists():
+        pytest.skip("cellio's scan recipe is not installed")
+    loaded = load_recipe(recipe, get_plugins().registry, FAST[1:])
+    code, rep = Engine(loaded, get_plugins(), tmp_path / "plc").run()
+    assert code == 0, rep["failure"]
+    assert rep["extra"]["scan"]["job"] > 0  # the job id came from the master PLC over Modbus TCP
+    assert rep["extra"]["scan"]["t_start_s"] == 0.0 and rep["extra"]["scan"]["duration_s"] == pytest.approx(0.72)
