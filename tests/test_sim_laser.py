@@ -113,3 +113,28 @@ def test_brace_scan_sees_the_housings_with_the_calibration_error_and_takes_robot
     assert np.linalg.norm(shift) > 0.2
     assert scan.profiles_z_mm.shape == (scan.meta["n_profiles"], 2048)
     assert np.isnan(scan.profiles_z_mm).any()  # occluded / missed pixels read nothing
+
+
+def test_housing_from_a_mesh_file_is_scanned(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    from earphone_plugins.parts import housing_mesh
+    from pipeline_core.errors import UserInputError
+    from pipeline_core.variant import Variant
+
+    # a CAD-like file: the parametric housing with a deeper hole (5 mm), written as STL in mm
+    v_file = Variant(housing={"hole_depth_mm": 5.0})
+    m = housing_mesh(v_file, "left")
+    tm = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(m.vertices_mm), o3d.utility.Vector3iVector(m.faces))
+    tm.compute_triangle_normals()
+    path = tmp_path / "housing.stl"
+    assert o3d.io.write_triangle_mesh(str(path), tm)
+    world, _, _ = make_cell(variant=Variant(housing={"model_mesh": str(path)}))
+    scan = SimLaser(SimLaserParams(profile_pitch_mm=0.2), world).scan()
+    truth = world.truth()
+    T = truth["T_base_scanner_true_mm"]
+    Pb = scan.points_scanner_mm @ T[:3, :3].T + T[:3, 3]
+    H = truth["T_base_housing_mm"]["left"]
+    hole = Pb[np.linalg.norm(Pb[:, :2] - H[:2, 3], axis=1) < 3.0, 2]
+    assert np.median(hole) == pytest.approx(H[2, 3] - 5.0, abs=0.02)  # the file's hole, not the recipe's 3 mm
+    with pytest.raises(UserInputError, match="model_mesh"):
+        make_cell(variant=Variant(housing={"model_mesh": str(tmp_path / "missing.stl")}))
