@@ -30,5 +30,6 @@ guard:
 stages:
   - {kind: scanner, plugin: line_scan, name: scan}
   - {kind: matcher, plugin: surface_match, name: match}
-  - {kind: regressor, plugin: contact_gpr, name: theta, params: {model: models/left_contact_gpr.npz}}
+  # taught on the right housing of this cell (45 contacts, 8°); the hole's rim is the same on both sides
+  - {kind: regressor, plugin: contact_gpr, name: theta, params: {model: models/right_contact_gpr.npz}}
   - {kind: phase_executor, plugin: six_phase, name: assemble}
