@@ -76,7 +76,7 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
     base = loaded.recipe.seed if seed is None else seed
     sets = []
     for pose, n, spacing, name, k in plan:
-        # the contact model's outlier rates: line contacts become flat presses, interferences drags
+        # the contact model's outlier rates: line contacts become mis-tilted presses, interferences drags
         spec = DEFAULT_POSES[pose]
         tp = TeachParams(n_points=n, spacing_deg=spacing, seed=_seed(base, k), non_point_prob=spec.p_line,
                          interference_prob=spec.p_interference)

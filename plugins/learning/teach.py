@@ -26,7 +26,7 @@ Scripted (sim, or hardware without an operator), per contact point φ_k = start 
   4. record W (tared) and θ' from the actual TCP pose; retreat to the hover pose.
 A fraction ``non_point_prob`` of points is pressed mis-tilted (the tilt turned by
 ±``non_point_skew_deg``, seeded): the rim touches beside the taught point, so the wrench is not
-that of the taught point contact (a flat press would be the other way, but it chatters in the
+that of the taught point contact (a flat press would be the literal case, but it chatters in the
 simulated contact); a
 fraction ``interference_prob`` is dragged along the rim while recorded: an interference. These are
 the outliers the paper reports, so scripted data carry them as taught data do.
