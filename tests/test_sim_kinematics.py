@@ -119,3 +119,18 @@ def test_method_names_match_ur_rtde():
     abstract = {n for n, m in inspect.getmembers(RobotBackend) if getattr(m, "__isabstractmethod__", False)}
     assert abstract and not SimUR5.__abstractmethods__
     assert abstract <= real, abstract - real
+
+
+def test_move_until_contact_stops_on_the_housing_and_retracts():
+    from sim_helpers import over_housing, pick_horn
+
+    world, robot, ft = make_cell()
+    pick_horn(world, robot)
+    c = over_housing(world, robot, "left", height_m=0.003, dx_m=0.002)  # off the hole: lands on the top face
+    assert robot.moveUntilContact([0, 0, -0.01, 0, 0, 0])
+    z_mm = (robot.getActualTCPPose()[2] - c[2]) * 1000
+    assert -0.05 < z_mm < 0.05  # back at the first touch of the top face
+    assert not robot.isProtectiveStopped()
+    # nothing below within the timeout: False, and the arm is stopped
+    world2, robot2, _ = make_cell(contact_timeout_s=0.2)
+    assert robot2.moveUntilContact([0, 0, 0.01, 0, 0, 0]) is False

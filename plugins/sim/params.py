@@ -80,6 +80,8 @@ class SimUR5Params(StrictModel):
     grasp_tolerance_mm: float = Field(1.5, gt=0, description="horn must be this close to the grasp pose to be gripped")
     grasp_solimp: tuple[float, float, float, float, float] = Field(
         (0.9999, 0.9999, 0.001, 0.5, 2.0), description="solimp of the gripper-horn weld (near 1: a firm grip)")
+    contact_detect_force_n: float = Field(5.0, gt=0, description="moveUntilContact: force along the motion that is contact")
+    contact_timeout_s: float = Field(10.0, gt=0, description="moveUntilContact gives up (returns False) after this")
     protective_stop_force_n: float = Field(150.0, gt=0, description="controller-side protective stop on |F| at the TCP")
 
     @field_validator("q_home_rad", "joint_kp", "joint_kv", "joint_armature", "joint_torque_limit_nm")

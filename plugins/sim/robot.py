@@ -271,6 +271,40 @@ class SimUR5(RobotBackend):
             self._J_q = self._q_cmd.copy()
         return self._J_inv
 
+    def moveUntilContact(self, xd: list[float], direction: list[float] = (0.0,) * 6,
+                         acceleration: float = 1.2) -> bool:
+        """ur_rtde semantics: move at ``xd`` until contact, then retract to where contact began.
+
+        Contact = payload-compensated tool force along the detection direction (``direction``, or
+        the motion itself when all zero) above ``contact_detect_force_n``. False on timeout/stop.
+        """
+        xd = np.asarray(xd, dtype=float)
+        dvec = np.asarray(direction, dtype=float)[:3]
+        if not np.any(dvec):
+            dvec = xd[:3]
+        n = float(np.linalg.norm(dvec))
+        if xd.shape != (6,) or n == 0.0:
+            raise ValueError(f"moveUntilContact needs a nonzero linear speed or direction, got {list(xd)}")
+        dvec = dvec / n
+        start_pose, t0 = None, self.world.time_s
+        self.speedL(xd.tolist(), acceleration)
+        while not self._stopped and self.world.time_s - t0 < self.p.contact_timeout_s:
+            pose = self.getActualTCPPose()
+            self.waitPeriod(self.initPeriod())
+            f = self.world.T_base_ftsite()[:3, :3] @ self.world.wrench_sensor_frame()[:3]
+            mass = self.payload_kg + (self.world.variant.horn.mass_g * 1e-3 if self.world.grasped else 0.0)
+            f_ext = f - mass * GRAVITY
+            along = -float(f_ext @ dvec)  # the obstacle pushes back against the motion
+            if along <= 0.3 * self.p.contact_detect_force_n:
+                start_pose = None  # transients while the speed ramps are not contact
+            elif start_pose is None:
+                start_pose = pose
+            if along > self.p.contact_detect_force_n:
+                self.stopL(max(acceleration, 10.0))
+                return self.moveL(start_pose or pose, 0.01, 0.5)
+        self.stopL(max(acceleration, 10.0))
+        return False
+
     def triggerProtectiveStop(self) -> bool:
         self._protective_stop("triggerProtectiveStop")
         return True
