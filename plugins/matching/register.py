@@ -29,9 +29,9 @@ from .model import SurfaceModel
 @dataclass
 class RegistrationParams:
     yaw_step_deg: float = 5.0
-    coarse_points: int = 600
+    coarse_points: int = 400
     search_points: int = 300  # of the coarse points, used by the yaw search
-    fine_points: int = 2000
+    fine_points: int = 1200
     candidates: int = 2  # per model
     candidate_separation_deg: float = 20.0
     #: (inlier radius mm, iterations) on the coarse points with grid look-ups, for every candidate

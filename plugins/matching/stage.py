@@ -12,6 +12,7 @@ from pipeline_core.errors import StageFailed
 from pipeline_core.variant import StrictModel
 
 LABELS = ("left_housing", "right_housing", "horn")
+HORN_POINTS = 4000  # points of the horn instance for the bead search and its refinement
 
 
 class SurfaceMatchParams(StrictModel):
@@ -31,8 +32,8 @@ class SurfaceMatchParams(StrictModel):
     plane_clearance_mm: float = Field(0.4, gt=0, le=10, description="points closer to the support plane are "
                                       "removed")
     yaw_step_deg: float = Field(5.0, gt=0, le=45, description="coarse yaw search step")
-    coarse_points: int = Field(600, ge=50, le=20000, description="points per instance in the coarse stages")
-    fine_points: int = Field(2000, ge=100, le=100000, description="points per instance in the final ICP stage")
+    coarse_points: int = Field(400, ge=50, le=20000, description="points per instance in the coarse stages")
+    fine_points: int = Field(1200, ge=100, le=100000, description="points per instance in the final ICP stage")
     support_mm: float = Field(0.25, gt=0, le=5, description="score: a model sample counts as seen when a "
                               "scene point lies this close")
 
@@ -142,7 +143,7 @@ def match_brace(scan, models: dict, p: SurfaceMatchParams, side: str, seed: int,
             T_P = np.linalg.inv(res.T_in_P) @ T_in_part
             cl = res.clusters[inst.cluster].points_P_mm
             rng = np.random.default_rng(seed)
-            sub = subsample(cl, p.fine_points, rng)
+            sub = subsample(cl, max(p.fine_points, HORN_POINTS), rng)  # the bead is ~5 % of the top
             var_horn = models["horn"]
             T_P, bead = locate_bead(var_horn, sub, T_P, _horn_top_mm(var_horn), _horn_radius_mm(var_horn), rp)
             T_in_part = res.T_in_P @ T_P
