@@ -46,8 +46,9 @@ def _to_housing(world, robot) -> None:
         robot.moveL([*p, *DOWN], v, 2.0)
 
 
-def contact_rt_factor(sim_s: float) -> tuple[float, float, float]:
-    """(full loop RT factor, physics-only RT factor, bare free-space mj_step RT factor)."""
+def contact_rt_factor(sim_s: float) -> tuple[float, float, float, float]:
+    """(full loop RT factor, physics-only RT factor, bare free-space mj_step RT factor, full loop
+    per CPU second of this process: the one-core figure, unaffected by other processes' load)."""
     import mujoco
 
     world, robot, ft = _cell()
@@ -70,7 +71,7 @@ def contact_rt_factor(sim_s: float) -> tuple[float, float, float]:
         phys[0] += time.perf_counter() - t
 
     world.step_period = timed_step
-    t_sim0, t0 = robot.robot_time_s(), time.perf_counter()
+    t_sim0, t0, c0 = robot.robot_time_s(), time.perf_counter(), time.process_time()
     in_contact = 0
     while robot.robot_time_s() - t_sim0 < sim_s:
         c = robot.initPeriod()
@@ -82,10 +83,11 @@ def contact_rt_factor(sim_s: float) -> tuple[float, float, float]:
         robot.speedL([0.0, 0.0, float(v), 0.0, 0.0, 0.0], 2.0, robot.control_period_s)
         robot.waitPeriod(c)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     periods = sim_s / robot.control_period_s
     if in_contact < 0.8 * periods:
         print(f"warning: only {in_contact / periods:.0%} of the periods were in contact", file=sys.stderr)
-    return sim_s / wall, sim_s / phys[0], bare
+    return sim_s / wall, sim_s / phys[0], bare, sim_s / cpu
 
 
 def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int]:
@@ -117,8 +119,11 @@ def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int]:
 
 def collect(quick: bool = False) -> list[Figure]:
     sim_s = 1.0 if quick else 3.0
-    full, phys, bare = contact_rt_factor(sim_s)
+    runs = [contact_rt_factor(sim_s) for _ in range(1 if quick else 3)]  # median of runs: the machine is shared
+    full, phys, bare, cpu = (float(np.median([r[i] for r in runs])) for i in range(4))
     figs = [
+        Figure(AREA, f"cell in contact, control loop ({sim_s:g} s sim), per CPU s", cpu, "x real time",
+               "bare mj_step, same model, free space", bare, better="higher", target=">= 20x real time"),
         Figure(AREA, f"cell in contact, control loop ({sim_s:g} s sim)", full, "x real time",
                "bare mj_step, same model, free space", bare, better="higher", target=">= 20x real time"),
         Figure(AREA, "cell in contact, physics only (mj_step share)", phys, "x real time",
