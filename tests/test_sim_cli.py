@@ -126,3 +126,14 @@ def test_a_scan_only_cell_without_a_robot_runs(tmp_path):
     code, rep = Engine(load_recipe(recipe, get_plugins().registry), get_plugins(), tmp_path / "out").run()
     assert code == 0, rep["failure"]
     assert rep["extra"]["scan"]["points"] > 10000 and rep["extra"]["scan"]["t_start_s"] is None
+
+
+def test_run_end_render_for_the_report(tmp_path):
+    r = _run("run", str(RECIPE), "--out", str(tmp_path / "run"), *FAST,
+             "--set", "cell.robot.params.render_report_png=true")
+    assert r.returncode == 0, r.stderr
+    msg = json.loads((tmp_path / "run" / "report.json").read_text())["extra"]["cell_render"]
+    if msg.startswith("rendered"):
+        assert (tmp_path / "run" / "cell.png").read_bytes()[:4] == b"\x89PNG"
+    else:
+        assert msg.startswith("render skipped") and not (tmp_path / "run" / "cell.png").exists()

@@ -36,3 +36,17 @@ def pipeline_register_commands(cli):
     from .commands import scan_command
 
     cli.add_command(scan_command)
+
+
+@hookimpl
+def pipeline_run_end(context, report):
+    """With ``render_report_png: true`` on sim_ur5, render the final cell to OUT/cell.png."""
+    robot = context.robot
+    world = getattr(robot, "world", None)
+    params = getattr(robot, "p", None)
+    if world is None or not getattr(params, "render_report_png", False) or type(robot).__name__ != "SimUR5":
+        return
+    from .render import render_png
+
+    msg = render_png(world, context.out_dir / "cell.png")
+    report.setdefault("extra", {})["cell_render"] = msg

@@ -20,6 +20,10 @@ def shared_world(bctx, who: str) -> SimWorld:
         raise UserInputError(
             f"cell.{who}: the simulated {who} needs the simulated robot: set cell.robot.plugin to 'sim_ur5' "
             f"(got a robot with {type(rparams).__name__}), or use a hardware {who} backend")
+    if rparams.render_report_png:
+        from .render import prepare_gl
+
+        prepare_gl()  # MUJOCO_GL must be chosen before MuJoCo loads
     return bctx.shared(SHARED_KEY, lambda: SimWorld(rparams, bctx.variant, bctx.seed, bctx.recipe_dir))
 
 

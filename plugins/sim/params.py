@@ -61,6 +61,8 @@ class SimUR5Params(StrictModel):
     scanner_calibration_error: Pose6 = Field(
         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         description="error of the believed T_base_scanner: dx, dy, dz (mm), rx, ry, rz (deg) in {C}")
+    render_report_png: bool = Field(
+        False, description="render the cell at the end of `pipeline run` to OUT/cell.png (offscreen GL; else a notice)")
     # --- arm
     q_home_rad: tuple[float, ...] = Field(
         (2.8244, -1.9303, 2.0875, -1.7279, -1.5708, -1.8879),

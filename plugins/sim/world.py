@@ -337,5 +337,5 @@ class SimWorld:
         }
 
     def close(self) -> None:
-        self.model = None
-        self.data = None
+        """End of run. Model and data stay readable (the run-end render uses them); GC frees them."""
+        self.closed = True
