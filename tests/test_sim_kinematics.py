@@ -134,3 +134,19 @@ def test_move_until_contact_stops_on_the_housing_and_retracts():
     # nothing below within the timeout: False, and the arm is stopped
     world2, robot2, _ = make_cell(contact_timeout_s=0.2)
     assert robot2.moveUntilContact([0, 0, 0.01, 0, 0, 0]) is False
+
+
+@pytest.mark.parametrize("call", [
+    lambda r: r.moveL([0.4, 0.0, float("nan"), *TOOL_DOWN_RV]),
+    lambda r: r.moveL([0.4, 0.0, 0.2, *TOOL_DOWN_RV], 0.0, 1.0),
+    lambda r: r.moveJ(r.getActualQ(), 1.0, 0.0),
+    lambda r: r.servoL([0.4, float("inf"), 0.2, *TOOL_DOWN_RV], 0.1, 0.1, 0.002, 0.1, 300),
+    lambda r: r.speedL([0.0, 0.0, float("nan"), 0, 0, 0]),
+    lambda r: r.getInverseKinematics([0.4, 0.0]),
+])
+def test_bad_commands_are_errors_and_nothing_moves(call):
+    world, robot, _ = make_cell()
+    q0 = world.q()
+    with pytest.raises(ValueError):
+        call(robot)
+    assert np.allclose(world.q(), q0)

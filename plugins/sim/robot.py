@@ -54,6 +54,18 @@ class SimUR5(RobotBackend):
     def _fk(self, q) -> np.ndarray:
         return kin.fk_flange(q) @ self._T_flange_tcp
 
+    @staticmethod
+    def _check_pose(pose, what: str) -> np.ndarray:
+        v = np.asarray(pose, dtype=float)
+        if v.shape != (6,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{what} needs a pose of 6 finite values [x, y, z, rx, ry, rz], got {pose!r}")
+        return v
+
+    @staticmethod
+    def _check_motion(speed: float, acceleration: float, what: str) -> None:
+        if not (math.isfinite(speed) and speed > 0 and math.isfinite(acceleration) and acceleration > 0):
+            raise ValueError(f"{what} needs speed and acceleration > 0, got {speed!r}, {acceleration!r}")
+
     def _ik(self, T_base_tcp: np.ndarray, q_near) -> np.ndarray:
         T06 = T_base_tcp @ self._T_tcp_flange
         q, branch = kin.ik_near(T06, q_near, self._limits, self._branch)
@@ -65,7 +77,7 @@ class SimUR5(RobotBackend):
         return q
 
     def getInverseKinematics(self, pose: list[float]) -> list[float]:
-        return self._ik(kin.pose_to_T(pose), self.world.q()).tolist()
+        return self._ik(kin.pose_to_T(self._check_pose(pose, "getInverseKinematics")), self.world.q()).tolist()
 
     def getForwardKinematics(self, q: list[float]) -> list[float]:
         return kin.T_to_pose(self._fk(np.asarray(q, float)))
@@ -144,6 +156,7 @@ class SimUR5(RobotBackend):
         q_goal = np.asarray(q, dtype=float)
         if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
             raise ValueError(f"moveJ needs 6 finite joint values, got {q!r}")
+        self._check_motion(speed, acceleration, "moveJ")
         bad = [i for i in range(6) if not self._limits[i, 0] <= q_goal[i] <= self._limits[i, 1]]
         if bad:
             raise ValueError(f"moveJ target violates the limits of joint(s) {[i + 1 for i in bad]}: {q_goal.tolist()}")
@@ -166,9 +179,8 @@ class SimUR5(RobotBackend):
         return not self._stopped
 
     def moveL(self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2) -> bool:
-        T_goal = kin.pose_to_T(np.asarray(pose, float))
-        if not np.all(np.isfinite(T_goal)):
-            raise ValueError(f"moveL needs a finite pose, got {pose!r}")
+        T_goal = kin.pose_to_T(self._check_pose(pose, "moveL"))
+        self._check_motion(speed, acceleration, "moveL")
         T0 = self._fk(self._q_cmd)
         dp = T_goal[:3, 3] - T0[:3, 3]
         rv = kin.rotvec_between(T0[:3, :3], T_goal[:3, :3])
@@ -209,8 +221,8 @@ class SimUR5(RobotBackend):
 
     def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
         xd = np.asarray(xd, dtype=float)
-        if xd.shape != (6,) or not np.all(np.isfinite(xd)):
-            raise ValueError(f"speedL needs 6 finite values, got {xd!r}")
+        if xd.shape != (6,) or not np.all(np.isfinite(xd)) or not (math.isfinite(acceleration) and acceleration > 0):
+            raise ValueError(f"speedL needs 6 finite values and an acceleration > 0, got {xd!r}, {acceleration!r}")
         if self._stopped:
             return False
         if self._mode != "speed":
@@ -222,7 +234,7 @@ class SimUR5(RobotBackend):
         return True
 
     def servoL(self, pose, speed, acceleration, time, lookahead_time, gain) -> bool:
-        T = kin.pose_to_T(np.asarray(pose, float))
+        T = kin.pose_to_T(self._check_pose(pose, "servoL"))
         if self._stopped:
             return False
         near = self._servo_q if self._mode == "servo" else self._q_cmd
