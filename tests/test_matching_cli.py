@@ -133,3 +133,29 @@ def test_parametric_model_names(one_housing):
     assert dt < 0.1 and dr < 0.5
     r = invoke("--model", "parametric:lid", "--scene", d / "scene.ply")
     assert r.exit_code == 2 and "unknown parametric model 'lid'" in r.output
+
+
+def test_model_from_a_reference_scan_file(one_housing, tmp_path):
+    """--reference-scan: the model is another scan of the part; poses relate through T_reference_model."""
+    import open3d as o3d
+
+    d, T_S_part2, _ = one_housing
+    T_bs = default_T_base_scanner()
+    T1 = np.eye(4)
+    T1[:3, 3] = [452.0, -118.0, 21.0]
+    mesh = housing_mesh(Variant(), "left")
+    plane = TriMesh(np.array([[400, -160, 15.0], [500, -160, 15], [500, -80, 15], [400, -80, 15]]),
+                    np.array([[0, 1, 2], [0, 2, 3]]))
+    ref = scan_meshes([plane, mesh.transformed(T1)], T_bs, np.random.default_rng(3), x_range_mm=(-25, 35),
+                      y_range_mm=(-18, 18), **TEST_SCAN)
+    o3d.io.write_point_cloud(str(tmp_path / "ref.ply"), o3d.geometry.PointCloud(
+        o3d.utility.Vector3dVector(ref.points_scanner_mm)))
+    r = invoke("--model", tmp_path / "ref.ply", "--reference-scan", "--scene", d / "scene.ply",
+               "--json", tmp_path / "r.json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "r.json").read_text())
+    T_S1_model = np.array(doc["T_reference_model"])
+    T_part_model = np.linalg.inv(np.linalg.inv(T_bs) @ T1) @ T_S1_model
+    T_S2_part = np.array(doc["matches"][0]["pose"]) @ np.linalg.inv(T_part_model)
+    dt, dr = pose_error(T_S2_part, T_S_part2)
+    assert dt < 0.15 and dr < 0.5, (dt, dr)

@@ -34,16 +34,22 @@ def _parse_vec(text: str | None, what: str) -> np.ndarray | None:
 def run_match(model_path: str, scene_path: str, instances: int = 1, units: str = "mm", model_units: str = "mm",
               resolution: float | None = None, pitch: float | None = None, z_resolution: float | None = None,
               min_score: float = 0.5, seed: int = 0, up: np.ndarray | None = None, plane: bool = True,
-              area_tol: float = 0.35) -> dict:
+              area_tol: float = 0.35, reference_scan: bool = False) -> dict:
     """Match ``instances`` copies of a mesh in a scene file; returns the JSON document (scene units)."""
     from .brace import match_scene
     from .io import UNIT_MM, check_units, read_scene
     from .model import build_model
 
-    mesh = _model_mesh(model_path, model_units)
     s = UNIT_MM[units]
+    T_ref_model = None
+    if reference_scan:  # the model is a scan of one part on its support (cloud formats)
+        from .model import model_from_reference_scan
+
+        ref = read_scene(model_path) * UNIT_MM[model_units]
+        model, T_ref_model = model_from_reference_scan(ref, Path(model_path).stem)
+    else:
+        model = build_model(_model_mesh(model_path, model_units), Path(model_path).stem)
     pts = read_scene(scene_path, resolution, pitch, z_resolution) * s
-    model = build_model(mesh, Path(model_path).stem)
     scene_extent = float(np.linalg.norm(pts.max(0) - pts.min(0)))
     check_units(model.extent_mm, scene_extent, model_path, scene_path)
     res = match_scene(pts, {"model": [model]}, {"model": instances}, seed, up=up, use_plane=plane,
@@ -56,6 +62,10 @@ def run_match(model_path: str, scene_path: str, instances: int = 1, units: str =
                     "rms": inst.rms_mm / s, "cluster": inst.cluster, "accepted": inst.score >= min_score})
     doc = {"model": str(model_path), "scene": str(scene_path), "units": units, "frame": "scene file",
            "matches": out, "clusters": len(res.clusters), "preprocess_s": res.preprocess_s}
+    if T_ref_model is not None:  # where the model frame sits in the reference scan (model units)
+        T = T_ref_model.copy()
+        T[:3, 3] /= UNIT_MM[model_units]
+        doc["T_reference_model"] = T.tolist()
     reasons = [f"match {i} score {m['score']:.3f} below --min-score {min_score}"
                for i, m in enumerate(out) if not m["accepted"]]
     if len(out) < instances:
@@ -108,8 +118,10 @@ def _model_mesh(model_path: str, model_units: str):
 @click.option("--up", default=None, help="support normal direction x,y,z in the scene frame (default: the side "
               "the parts are on)")
 @click.option("--no-plane", is_flag=True, help="no support plane in the scene: its z axis is up")
+@click.option("--reference-scan", is_flag=True, help="MODEL is a scan (PLY/PCD/XYZ) of one part on a flat support, "
+              "not a mesh; the JSON gives T_reference_model")
 def match_cmd(model_path, scene_path, instances, json_out, units, model_units, resolution, pitch, z_resolution,
-              min_score, seed, up, no_plane):
+              min_score, seed, up, no_plane, reference_scan):
     """Find INSTANCES of MODEL resting on the support plane of SCENE; print and write their poses.
 
     Poses map model coordinates into the scene file's frame, translations in its units."""
@@ -119,7 +131,7 @@ def match_cmd(model_path, scene_path, instances, json_out, units, model_units, r
     from pipeline_core.engine import write_atomic
 
     doc = run_match(model_path, scene_path, instances, units, model_units, resolution, pitch, z_resolution,
-                    min_score, seed, _parse_vec(up, "--up"), not no_plane)
+                    min_score, seed, _parse_vec(up, "--up"), not no_plane, reference_scan=reference_scan)
     table = Table(title=f"match {Path(model_path).name} in {Path(scene_path).name} ({units})")
     for col in ("#", "score", "ambiguity", "x", "y", "z", "rx deg", "ry deg", "rz deg"):
         table.add_column(col, justify="right")
