@@ -70,18 +70,24 @@ def contact_rt_factor(sim_s: float) -> tuple[float, float, float, float]:
         step()
         phys[0] += time.perf_counter() - t
 
-    world.step_period = timed_step
-    t_sim0, t0, c0 = robot.robot_time_s(), time.perf_counter(), time.process_time()
-    in_contact = 0
-    while robot.robot_time_s() - t_sim0 < sim_s:
+    def control() -> float:
         c = robot.initPeriod()
         w = ft.read().wrench
         robot.getActualTCPPose()
         fz_up = -w[2]
-        in_contact += fz_up > 1.0
         v = -0.004 if fz_up < 0.3 else -1e-4 * (10.0 - fz_up)
         robot.speedL([0.0, 0.0, float(v), 0.0, 0.0, 0.0], 2.0, robot.control_period_s)
         robot.waitPeriod(c)
+        return fz_up
+
+    t_end = robot.robot_time_s() + 2.0
+    while control() < 5.0 and robot.robot_time_s() < t_end:  # down into the hole, untimed
+        pass
+    world.step_period = timed_step
+    t_sim0, t0, c0 = robot.robot_time_s(), time.perf_counter(), time.process_time()
+    in_contact = 0
+    while robot.robot_time_s() - t_sim0 < sim_s:
+        in_contact += control() > 1.0
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     periods = sim_s / robot.control_period_s
@@ -90,8 +96,9 @@ def contact_rt_factor(sim_s: float) -> tuple[float, float, float, float]:
     return sim_s / wall, sim_s / phys[0], bare, sim_s / cpu
 
 
-def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int]:
-    """(median wall s of a full scan, median wall s of casting its laser rays alone, points)."""
+def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int, float]:
+    """(median wall s of a full scan, median wall s of casting its laser rays alone, points,
+    median CPU s of the scan: with one thread, the one-core figure unaffected by other load)."""
     import open3d as o3d
 
     from earphone_plugins.sim.laser import SimLaser
@@ -100,12 +107,13 @@ def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int]:
     world, _, _ = _cell()
     laser = SimLaser(SimLaserParams(), world, ray_threads=threads)
     laser.scan()  # warm-up (imports, first BVH)
-    full, cast = [], []
+    full, cast, cpu = [], [], []
     n = 0
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s = laser.scan()
         full.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         n = len(s.points_scanner_mm)
         scene = laser._scene(np.linalg.inv(world.T_base_scanner_true_mm()))
         ys, o1, d1 = laser.ray_grid()
@@ -114,7 +122,7 @@ def scan_wall_s(repeats: int, threads: int) -> tuple[float, float, int]:
         t0 = time.perf_counter()
         scene.cast_rays(o3d.core.Tensor(rays.reshape(-1, 6)), nthreads=threads)
         cast.append(time.perf_counter() - t0)
-    return float(np.median(full)), float(np.median(cast)), n
+    return float(np.median(full)), float(np.median(cast)), n, float(np.median(cpu))
 
 
 def collect(quick: bool = False) -> list[Figure]:
@@ -131,10 +139,13 @@ def collect(quick: bool = False) -> list[Figure]:
     ]
     reps = 2 if quick else 5
     for threads in (1, 0):
-        t_full, t_cast, n = scan_wall_s(reps, threads)
+        t_full, t_cast, n, t_cpu = scan_wall_s(reps, threads)
         label = "1 thread" if threads == 1 else "all cores"
         figs.append(Figure(AREA, f"full brace scan, {n} points, {label}", t_full, "s",
                            "its laser rays cast alone", t_cast, target="< 0.5 s wall"))
+        if threads == 1:
+            figs.append(Figure(AREA, "full brace scan, 1 thread, CPU s", t_cpu, "s",
+                               "its laser rays cast alone (wall)", t_cast, target="< 0.5 s"))
     return figs
 
 
