@@ -182,3 +182,18 @@ def test_same_seed_same_report(tmp_path, fixture_plugins):
         return {k: v for k, v in r.items() if k not in ("wall_s", "stages", "extra")} | {"extra": extra}
 
     assert strip(a) == strip(b)
+
+
+def test_write_atomic_gives_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from pipeline_core.engine import write_atomic
+
+    umask = os.umask(0o022)
+    try:
+        write_atomic(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
+    assert (tmp_path / "a.txt").read_text() == "x"
