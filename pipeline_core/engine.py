@@ -172,7 +172,9 @@ class Engine:
         self.out_dir = Path(out_dir)
         self.seed = loaded.recipe.seed if seed is None else seed
 
-    def _build_backends(self, stack: contextlib.ExitStack) -> dict[str, Any]:
+    def build_backends(self, stack: contextlib.ExitStack) -> dict[str, Any]:
+        """Build every configured backend; each is closed by ``stack``. Public for tools
+        (e.g. `pipeline teach`) that drive the cell without running the stages."""
         recipe = self.loaded.recipe
         bctx = BackendContext(self.seed, self.loaded.recipe_dir, recipe.variant, stack,
                               backend_params=dict(self.loaded.backend_params))
@@ -202,7 +204,7 @@ class Engine:
         t_run = time.perf_counter()
         try:
             with contextlib.ExitStack() as stack:
-                backends = self._build_backends(stack)
+                backends = self.build_backends(stack)
                 ctx = RunContext(self.loaded, self.out_dir, self.seed, backends)
                 if recipe.guard is not None:
                     ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)

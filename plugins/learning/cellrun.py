@@ -55,7 +55,7 @@ def open_cell(loaded, stack: contextlib.ExitStack, seed: int | None = None) -> d
     from pipeline_core.plugins import get_plugins
 
     engine = Engine(loaded, get_plugins(), Path("."), seed)
-    return engine._build_backends(stack)
+    return engine.build_backends(stack)
 
 
 def locate_parts(loaded, backends: dict, out_dir: Path) -> dict:
