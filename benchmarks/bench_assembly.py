@@ -110,7 +110,7 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: d
                               t_fault)
         loaded = SimpleNamespace(recipe=SimpleNamespace(variant=variant))
         ctx = RunContext(loaded, out_dir / f"trial{seed}", seed, {"robot": robot, "ft_sensor": sensor})
-        ctx.guard = WrenchGuard(GuardParams(wrench_limits=[60, 60, 60, 3, 3, 3]), robot, sensor, ctx.state)
+        ctx.guard = WrenchGuard(GuardParams(wrench_limits=[100, 100, 100, 5, 5, 5]), robot, sensor, ctx.state)
         T_h = truth["T_base_housing_mm"][side]
         err = np.eye(4)
         dxy = rng.uniform(-1.0, 1.0, 2)

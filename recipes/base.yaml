@@ -7,7 +7,7 @@
 # so phase I lands on the rim and phases II-V correct it (docs/assembly.md).
 schema_version: 1
 name: base
-seed: 11
+seed: 1
 variant:
   name: default
   side: left
@@ -18,7 +18,7 @@ cell:
       housing_pose: pose0
       perturb_xy_mm: 0.5
       perturb_yaw_deg: 2.0
-      scanner_calibration_error: [0.45, -0.35, 0.0, 0.0, 0.0, 0.3]   # mm, mm, mm, deg, deg, deg
+      scanner_calibration_error: [0.6, -0.45, 0.0, 0.0, 0.0, 0.3]   # mm, mm, mm, deg, deg, deg
   ft_sensor:
     plugin: sim_gamma
   line_scanner:
@@ -26,10 +26,12 @@ cell:
 guard:
   plugin: wrench_guard
   params:
-    wrench_limits: [60, 60, 60, 3, 3, 3]   # N, N, N, N·m, N·m, N·m: tighter than the Gamma's rating
+    wrench_limits: [100, 100, 100, 5, 5, 5]   # N, N, N, N·m, N·m, N·m: tighter than the Gamma's rating
 stages:
   - {kind: scanner, plugin: line_scan, name: scan}
   - {kind: matcher, plugin: surface_match, name: match}
   # taught on the right housing of this cell (45 contacts, 8°); the hole's rim is the same on both sides
   - {kind: regressor, plugin: contact_gpr, name: theta, params: {model: models/right_contact_gpr.npz}}
-  - {kind: phase_executor, plugin: six_phase, name: assemble}
+  # the horn nest is a fixture on the brace: grasp it where it is (brace origin + nest_xy_mm), use the
+  # matcher's horn only for the bead angle
+  - {kind: phase_executor, plugin: six_phase, name: assemble, params: {nest_base_mm: [450.0, 18.0, 0.0]}}

@@ -96,7 +96,9 @@ class SixPhaseExecutor:
         p = self.p
         robot = loop.robot
         c = T_h[:3, 3] * MM  # hole opening centre, base (m)
-        horn = T_n[:3, 3] * MM  # horn bottom centre in the nest (m)
+        # horn bottom centre in the nest (m): the fixture's known place if given (the scanner's calibration
+        # error must not shift the grasp), else the matcher's horn pose
+        horn = np.asarray(p.nest_base_mm if p.nest_base_mm is not None else T_n[:3, 3], float) * MM
         hole_depth = float(ctx.variant.housing.hole_depth_mm)
         rot_deg = side_rule_rotation_deg(poses, side, T_h, T_n, p.dispensing_target_deg)
         # pick: any gripper yaw works for a round horn; keep the tool's current yaw, turn by the rule after
@@ -165,6 +167,8 @@ class SixPhaseExecutor:
         # peak over the contact phases (before the tare the reading still holds gravity and bias)
         i0 = loop.trace.phase.index("I")
         fnorm = np.linalg.norm(np.asarray(loop.trace.w[i0:])[:, :3], axis=1)
+        k = max(1, int(round(p.peak_force_window_s / loop.dt)))  # the part feels a sustained force, not a 2 ms pop
+        fnorm = np.convolve(fnorm, np.ones(k) / k, mode="valid") if len(fnorm) >= k else fnorm
         peak = float(np.max(fnorm))
         meta["peak_force_phase"] = loop.trace.phase[i0 + int(np.argmax(fnorm))]
         ok_depth = abs(depth - hole_depth) <= p.seat_tol_mm

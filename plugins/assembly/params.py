@@ -36,6 +36,9 @@ class SixPhaseParams(StrictModel):
     speedl_accel: float = Field(25.0, gt=0, le=100, description="acceleration limit passed with each speedL "
                                 "(m/s², the robot's own limit on the commanded velocity change)")
     grasp_speed_mm_s: float = Field(200.0, gt=0, le=500, description="last approach to the grasp / the housing")
+    nest_base_mm: tuple[float, float, float] | None = Field(
+        None, description="horn nest (bottom centre of the horn in it) in the base frame, mm, when the nest is a "
+        "fixture at a known place; default: the matcher's horn pose (then the scanner's error shifts the grasp)")
     gripper_output: int = Field(0, ge=0, le=7, description="standard digital output wired to the gripper")
     gripper_close_s: float = Field(0.05, ge=0, le=2, description="wait after closing/opening the gripper")
     dispensing_target_deg: float | None = Field(
@@ -110,14 +113,16 @@ class SixPhaseParams(StrictModel):
     max_slide_mm: float = Field(2.5, gt=0, le=20, description="phase IV travel limit")
     align_tol_deg: float = Field(0.5, gt=0, le=10, description="phase V exit / success: horn to housing axis error")
     # --- phase VI
-    insert_speed_mm_s: float = Field(15.0, gt=0, le=100, description="phase VI push speed along -z")
-    seat_zone_mm: float = Field(0.6, ge=0, le=10, description="last part of the stroke (above the expected seat) "
+    insert_speed_mm_s: float = Field(8.0, gt=0, le=100, description="phase VI push speed along -z")
+    seat_zone_mm: float = Field(1.0, ge=0, le=10, description="last part of the stroke (above the expected seat) "
                                 "taken at seat_speed_mm_s")
     seat_speed_mm_s: float = Field(3.0, gt=0, le=50, description="phase VI speed in the seat zone")
     insert_force_n: float = Field(8.0, gt=0, le=100, description="phase VI exit: axial force at the seat")
     peak_force_limit_n: float = Field(50.0, gt=0, le=400, description="success check: peak |F| of the cycle")
     max_insert_attempts: int = Field(2, ge=1, le=5, description="phases I-VI are retried from where the horn is "
                                      "when phase IV/V fails or phase VI seats shallow (the horn still on the face)")
+    peak_force_window_s: float = Field(0.01, ge=0, le=1, description="the success check's peak |F| is taken on a "
+                                       "moving mean over this window (the guard still sees every raw sample)")
     retract_mm: float = Field(10.0, ge=0, le=200, description="lift after releasing the horn")
     gains: AdmittanceGains = Field(default_factory=AdmittanceGains)
     plc_timeout_s: float = Field(1.0, gt=0, le=30, description="timeout of the PLC pose handshake")

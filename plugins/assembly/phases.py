@@ -273,8 +273,9 @@ class Phases:
         adm = loop.adm
 
         def correct(s: Sample) -> np.ndarray:
-            e = (R_target * pose_R(s.pose).inv()).as_rotvec()
-            return np.concatenate([np.zeros(3), 25.0 * e]) + adm.step(s.w - w_d, axes)
+            w = 25.0 * (R_target * pose_R(s.pose).inv()).as_rotvec()
+            v = np.zeros(3) if pivot_m is None else np.cross(w, np.asarray(s.pose[:3]) - pivot_m)
+            return np.concatenate([v, w]) + adm.step(s.w - w_d, axes)
 
         err = 180.0
         for _ in range(max(1, int(round(settle_s / loop.dt)))):
