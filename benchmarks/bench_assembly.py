@@ -77,9 +77,10 @@ class FaultySensor(ForceTorqueSensor):
 
 
 def _model(side: str):
+    """The recipes' θ model (base.yaml): taught on the right housing, used for both sides."""
     from earphone_plugins.learning.methods import load_predictor
 
-    return load_predictor(RECIPES / "models" / f"{side}_adaboost_gpr.npz")
+    return load_predictor(RECIPES / "models" / "right_contact_gpr.npz")
 
 
 def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: dict | None = None,
@@ -117,7 +118,6 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: d
         if fault == "misplaced":
             dxy = 4.0 * dxy / np.linalg.norm(dxy)
         err[:3, :3] = Rotation.from_euler("z", rng.uniform(-2.0, 2.0), degrees=True).as_matrix()
-        err[:2, 3] = dxy
         T_matched = T_h.copy()
         T_matched[:3, :3] = T_h[:3, :3] @ err[:3, :3]
         T_matched[:2, 3] += dxy  # base-frame position error, as a miscalibrated scanner gives
@@ -130,7 +130,9 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: d
         ctx.artifacts.update({"poses": poses, "theta_model": models[side]})
         laser = SimLaserParams()
         scan_s = laser.scan_length_mm / laser.scan_speed_mm_s
-        params = SixPhaseParams(cop_tol_mm=1e3, seat_tol_mm=3.0) if blind else SixPhaseParams()
+        # blind: phase I always "in the hole" -> straight to VI, no retry; the truth check judges the result
+        params = (SixPhaseParams(cop_tol_mm=10.0, seat_tol_mm=3.0, max_insert_attempts=1) if blind
+                  else SixPhaseParams())
         t0 = robot.robot_time_s()
         outcome, reason = "ok", ""
         wall = time.perf_counter()
@@ -161,6 +163,51 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, models: d
                 "error_mm": dxy.tolist(), "phases": ctx.state.phases}
 
 
+def run(trials: int, faults_per: int, seed: int = 1000) -> dict:
+    """Nominal trials, the blind baseline on the same seeds, and each fault; returns every row."""
+    models: dict = {}
+    nominal = [trial(seed + k, models=models) for k in range(trials)]
+    blind = [trial(seed + k, blind=True, models=models) for k in range(trials)]
+    faults = {f: [trial(seed + 10_000 + 100 * i + k, fault=f, models=models) for k in range(faults_per)]
+              for i, f in enumerate(FAULTS)}
+    return {"nominal": nominal, "blind": blind, "faults": faults}
+
+
+def figures(res: dict) -> list:
+    """The benchmark's figures beside the blind-insertion baseline (benchmarks.common.Figure)."""
+    from benchmarks.common import Figure
+
+    nominal, blind = res["nominal"], res["blind"]
+    ok = [r for r in nominal if r["success"]]
+    ok_b = [r for r in blind if r["success"]]
+    cyc = [r["cycle_s"] for r in ok]
+    cyc_b = [r["cycle_s"] for r in ok_b]
+    false_stops = sum(1 for r in nominal if r["outcome"] == "stop" and r["events"]
+                      and r["events"][0] not in ("phase_failed", "seat_check"))
+    figs = [
+        Figure("assembly", f"success rate ({len(nominal)} trials, error <= 1 mm / 2 deg)", len(ok) / len(nominal), "",
+               "blind insertion", len(ok_b) / len(blind), better="higher", target=">= 0.99"),
+        Figure("assembly", "median cycle time (robot, scan start to seated)", float(np.median(cyc)) if cyc else None,
+               "s", "blind insertion", float(np.median(cyc_b)) if cyc_b else None, target="<= 2.0 s"),
+        Figure("assembly", "max cycle time", float(np.max(cyc)) if cyc else None, "s", "blind insertion",
+               float(np.max(cyc_b)) if cyc_b else None, target="<= 3.0 s"),
+        Figure("assembly", "guard stops in nominal trials (not phase failures)", false_stops, "", "", None,
+               target="0"),
+    ]
+    for f, rs in res["faults"].items():
+        stopped = sum(1 for r in rs if r["outcome"] == "stop" and r["stopped"])
+        figs.append(Figure("assembly", f"fault {f}: protective stops", stopped / max(len(rs), 1), "", "", None,
+                           better="higher", target="1.0"))
+        figs.append(Figure("assembly", f"fault {f}: true |W| over the overload limit", sum(r["over_overload"] for r in rs),
+                           "", "", None, target="0"))
+    return figs
+
+
+def collect(quick: bool = False) -> list:
+    """For `python -m benchmarks`: a small run when quick (the full one is 200 trials)."""
+    return figures(run(8 if quick else 200, 2 if quick else 10))
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=200)
@@ -168,12 +215,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-    models: dict = {}
     t_all = time.perf_counter()
-    nominal = [trial(a.seed + k, models=models) for k in range(a.trials)]
-    blind = [trial(a.seed + k, blind=True, models=models) for k in range(a.trials)]
-    faults = {f: [trial(a.seed + 10_000 + 100 * i + k, fault=f, models=models) for k in range(a.faults)]
-              for i, f in enumerate(FAULTS)}
+    res = run(a.trials, a.faults, a.seed)
+    nominal, blind, faults = res["nominal"], res["blind"], res["faults"]
     ok = [r for r in nominal if r["success"]]
     cycles = np.array([r["cycle_s"] for r in ok]) if ok else np.array([np.nan])
     rate = len(ok) / len(nominal)
@@ -200,9 +244,14 @@ def main(argv=None) -> dict:
     for r in fails[:10]:
         print(f"  nominal failure seed {r['seed']} ({r['side']}, error {np.round(r['error_mm'], 2).tolist()} mm): "
               f"{r['outcome']}: {r['reason'][:140]}")
-    out = {"nominal": nominal, "blind": blind, "faults": faults, "rows": rows}
+    from benchmarks.common import print_table
+
+    print_table(figures(res), "assembly (figures beside the blind-insertion baseline, same seeds)")
+    out = res | {"rows": rows}
     if a.json:
-        a.json.write_text(json.dumps(out, indent=1, default=str))
+        from pipeline_core.engine import write_atomic
+
+        write_atomic(a.json, json.dumps(out, indent=1, default=str))
     return out
 
 
