@@ -54,8 +54,8 @@ def wrench_plot(trace: dict, phases: list[dict], events: list[dict]) -> bytes:
         a1.plot(t, trace[k], lw=0.8, label=lab)
     for k, lab in (("tx_nm", "Tx"), ("ty_nm", "Ty"), ("tz_nm", "Tz")):
         a2.plot(t, trace[k], lw=0.8, label=lab)
-    a1.set_ylabel("force at TCP, base axes (N)")
-    a2.set_ylabel("torque about TCP (N·m)")
+    a1.set_ylabel("force at TCP (N)\nbase axes; housing axes from transfer")
+    a2.set_ylabel("torque about TCP (N·m)\nsame axes")
     a2.set_xlabel("robot time (s)")
     a1.legend(loc="upper left", fontsize=8)
     a2.legend(loc="upper left", fontsize=8)
