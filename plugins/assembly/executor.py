@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline_core.artifacts import AssemblyResult, PartPoses
 from pipeline_core.engine import write_atomic
-from pipeline_core.errors import InfrastructureError, PipelineError, SafetyStop, StageFailed
+from pipeline_core.errors import InfrastructureError, PipelineError, StageFailed
 
 from .motion import ControlLoop, make_pose, pose_R, tool_down
 from .params import SixPhaseParams
@@ -202,4 +202,4 @@ class SixPhaseExecutor:
         ctx.state.extra.setdefault("assembly", {})["trace_file"] = self.p.trace_file
 
 
-__all__ = ["SafetyStop", "SixPhaseExecutor", "side_rule_rotation_deg"]
+__all__ = ["SixPhaseExecutor", "side_rule_rotation_deg"]

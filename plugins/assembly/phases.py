@@ -17,7 +17,6 @@ from .motion import ControlLoop, Sample, make_pose, pose_R
 from .params import SixPhaseParams
 
 EZ = np.array([0.0, 0.0, 1.0])
-ALL = np.ones(6, bool)
 XYZ = np.array([1, 1, 1, 0, 0, 0], bool)
 Z_ONLY = np.array([0, 0, 1, 0, 0, 0], bool)
 XY = np.array([1, 1, 0, 0, 0, 0], bool)
