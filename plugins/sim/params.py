@@ -50,6 +50,10 @@ class SimUR5Params(StrictModel):
     perturb_yaw_deg: float = Field(0.0, ge=0, le=180, description="seeded uniform +- perturbation of each housing yaw")
     housings: dict[Literal["left", "right"], HousingPoseOverride] = Field(
         default_factory=dict, description="explicit housing poses in {B}; override the preset per side")
+    hole_blocked_depth_mm: dict[Literal["left", "right"], float] = Field(
+        default_factory=dict,
+        description="fault injection: a foreign body blocks that housing's hole this far below its opening (mm), "
+        "so the horn jams; regression recipes use it to check that a jam ends in a protective stop")
     nest_xy_mm: tuple[float, float] = Field((0.0, 18.0), description="horn nest centre in {B} (mm)")
     horn_dispensing_deg: float | None = Field(
         None, description="glue-bead angle of the horn in the nest about {B} z from {B} x (deg); None = seeded random")

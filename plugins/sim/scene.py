@@ -152,6 +152,13 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout) -> str:
             ET.SubElement(body, "geom", {"class": "part"}, name=f"housing_{side}_box{k}", type="box",
                           size=_f(np.asarray(b["half_mm"]) * MM), pos=_f(np.asarray(b["center_mm"]) * MM),
                           quat=_f(_quat_z(b["yaw_rad"])))
+        blocked = p.hole_blocked_depth_mm.get(side)
+        if blocked is not None:  # a foreign body in the hole (fault injection): a plug from `blocked` down
+            depth = variant.housing.hole_depth_mm
+            top = min(max(blocked, 0.0), depth)
+            ET.SubElement(body, "geom", {"class": "part"}, name=f"housing_{side}_jam", type="cylinder",
+                          size=_f([variant.housing.hole_diameter_mm / 2 * MM * 1.02, (depth - top) / 2 * MM]),
+                          pos=_f([0, 0, -(top + depth) / 2 * MM]), rgba="0.8 0.2 0.2 1")
     T = layout.T_base_horn0
     horn = ET.SubElement(world, "body", name="horn", pos=_f(T[:3, 3]), quat=_f(_quat_from_R(T[:3, :3])))
     ET.SubElement(horn, "freejoint", name="horn_free")
