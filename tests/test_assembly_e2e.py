@@ -44,7 +44,7 @@ def test_recipe_assembles_in_the_sim(side, plugins, tmp_path):
     assert asm["axis_error_deg"] <= 0.5 and asm["peak_force_n"] <= 50.0
     assert report["theta_deg"] is not None and 0.0 < report["cycle_time_s"] < 15.0
     # robot time: the cycle starts with the scan and ends when seated, before the release
-    seated = next(p for p in report["phases"] if p["name"] == "VI")["end_s"]
+    seated = [p for p in report["phases"] if p["name"] == "VI"][-1]["end_s"]  # the last attempt seats
     assert report["cycle_time_s"] == pytest.approx(seated - report["extra"]["scan"]["t_start_s"], abs=0.01)
     # outputs: trace, plots, a self-contained report.html, report.json on disk
     with (tmp_path / "wrench_trace.csv").open() as fh:

@@ -125,7 +125,8 @@ class Phases:
         else:
             raise PhaseError("I", f"no contact within {p.phase_timeout_s} s")
         n = max(2, int(round(p.contact_settle_s / self.loop.dt)))
-        hold = [self.loop.cycle(lambda s: np.zeros(6)) for _ in range(n)]
+        hold_cmd = self._force_mode(np.zeros(6), np.array([0, 0, p.contact_force_n, 0, 0, 0]), Z_ONLY)
+        hold = [self.loop.cycle(hold_cmd) for _ in range(n)]  # force-held: a stiff part never sees a pushed position
         s = hold[-1]
         w_mean = np.mean([h.w for h in hold[n // 2:]], axis=0)
         s_mean = Sample(s.t_s, s.pose, w_mean, s.w_sensor)
