@@ -21,8 +21,9 @@ class Row:
 
 def _peak_force(report: dict) -> float | None:
     extra = report.get("extra", {})
-    if extra.get("peak_force_n") is not None:
-        return float(extra["peak_force_n"])
+    for src in (extra, extra.get("assembly") or {}):
+        if isinstance(src, dict) and src.get("peak_force_n") is not None:
+            return float(src["peak_force_n"])
     w = report.get("max_abs_wrench")
     return max(w[:3]) if w else None
 

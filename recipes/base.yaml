@@ -23,6 +23,10 @@ cell:
     plugin: sim_gamma
   line_scanner:
     plugin: sim_laser
+  # the line's Modbus side: master PLC, slave PLC (scan axis) and the UR's registers as pymodbus servers
+  # on 127.0.0.1; every run does the brace / scan / poses / result handshakes over TCP (docs/register_map.md)
+  plc:
+    plugin: sim_plc
 guard:
   plugin: wrench_guard
   params:

@@ -35,6 +35,6 @@ fi
 case "$mode" in
   setup) echo "set up: .venv/bin/pipeline is ready" ;;
   run)  exec .venv/bin/pipeline run recipes/left_housing.yaml "$@" ;;
-  test) exec .venv/bin/python -m pytest tests -q "$@" ;;
+  test) exec .venv/bin/python -m pytest tests recipes/regression -q "$@" ;;
   *)    echo "usage: bash scripts/bootstrap.sh [run|test|setup] [options]" >&2; exit 2 ;;
 esac

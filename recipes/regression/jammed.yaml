@@ -1,0 +1,16 @@
+# Regression: a foreign body blocks the left housing's hole 0.5 mm below its opening. The horn cannot
+# seat; the run must end in a protective stop (never a forced insertion).
+extends: ../left_housing.yaml
+schema_version: 1
+name: regression_jammed
+cell:
+  robot:
+    params:
+      hole_blocked_depth_mm: {left: 0.5}
+stages:
+  # paths are relative to the recipe that is run, so point at the shipped model from here
+  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
+expect:
+  success: false
+  peak_force_n_max: 100.0
+  safety_events_expected: [seat_check]

@@ -1,0 +1,17 @@
+# Regression: the right housing in the paper's Pose 2, with the base recipe's scanner error.
+# Fails CI if the cell stops assembling it, slows down, pushes harder, or trips the guard.
+extends: ../right_housing.yaml
+schema_version: 1
+name: regression_right_pose2
+cell:
+  robot:
+    params: {housing_pose: pose2}
+stages:
+  # paths are relative to the recipe that is run, so point at the shipped model from here
+  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
+expect:
+  success: true
+  cycle_time_s_max: 12.0
+  peak_force_n_max: 60.0
+  match_score_min: 0.9
+  safety_events_forbidden: true

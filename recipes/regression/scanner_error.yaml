@@ -1,0 +1,17 @@
+# Regression: a larger scanner-to-robot calibration error (0.95 mm, 1° yaw) that the force strategy
+# (phases I-V) must absorb: the paper's "position errors caused by the 3D sensor".
+extends: ../left_housing.yaml
+schema_version: 1
+name: regression_scanner_error
+cell:
+  robot:
+    params:
+      scanner_calibration_error: [0.9, 0.3, 0.0, 0.0, 0.0, 1.0]   # mm, mm, mm, deg, deg, deg
+stages:
+  # paths are relative to the recipe that is run, so point at the shipped model from here
+  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
+expect:
+  success: true
+  cycle_time_s_max: 12.0
+  peak_force_n_max: 60.0
+  safety_events_forbidden: true
