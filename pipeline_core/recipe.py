@@ -285,6 +285,31 @@ def _parse_set(expr: str, data: dict, pos: dict, issues: list[Issue]) -> None:
     pos[p] = Mark(f"{SET_FILE} {expr}", 0, 0)
 
 
+def _rebase_inherited_paths(data: Any, pos: dict[Path, Mark], root: FsPath) -> None:
+    """A relative file path in a plugin's ``params`` is relative to the recipe file that wrote it.
+
+    Stages resolve relative paths against the folder of the recipe being run; a value inherited
+    through ``extends`` from a base in another folder is therefore rewritten to an absolute path
+    when it names a file that exists next to that base."""
+    root_real = root.resolve()
+
+    def walk(node: Any, p: Path, in_params: bool) -> None:
+        items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+        for k, v in list(items):
+            q = p + (k,)
+            if isinstance(v, (dict, list)):
+                walk(v, q, in_params or k == "params")
+            elif in_params and isinstance(v, str) and v and not FsPath(v).is_absolute():
+                m = pos.get(q)
+                if m is None or m.file.startswith(SET_FILE) or FsPath(m.file).resolve() == root_real:
+                    continue
+                cand = FsPath(m.file).resolve().parent / v
+                if cand.exists() and cand.resolve().parent != root_real.parent:
+                    node[k] = str(cand.resolve())
+
+    walk(data, (), False)
+
+
 # --------------------------------------------------------------------------- errors
 
 
@@ -385,6 +410,7 @@ def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | N
     if tree is None:
         raise RecipeError(issues)
     data, pos = tree
+    _rebase_inherited_paths(data, pos, path)
     for expr in overrides or []:
         _parse_set(expr, data, pos, issues)
     if issues:

@@ -144,3 +144,25 @@ def test_set_overrides_by_name_and_index(tmp_path, fixture_plugins):
 def test_missing_file(tmp_path, fixture_plugins):
     got = issues_of(tmp_path / "absent.yaml", fixture_plugins)
     assert got == [f"{tmp_path / 'absent.yaml'}: file not found"]
+
+
+def test_inherited_relative_paths_resolve_against_the_base_file(tmp_path, fixture_plugins):
+    base_dir = tmp_path / "base"
+    base_dir.mkdir()
+    (base_dir / "data.csv").write_text("x\n")
+    child_dir = tmp_path / "child"
+    child_dir.mkdir()
+    from pipeline_core.recipe import _rebase_inherited_paths
+    from pipeline_core.yamlpos import Mark
+
+    data = {"stages": [{"params": {"data": "data.csv", "other": "not-a-file.csv"}}]}
+    pos = {("stages", 0, "params", "data"): Mark(str(base_dir / "base.yaml"), 3, 3),
+           ("stages", 0, "params", "other"): Mark(str(base_dir / "base.yaml"), 4, 3)}
+    _rebase_inherited_paths(data, pos, child_dir / "child.yaml")
+    assert data["stages"][0]["params"]["data"] == str((base_dir / "data.csv").resolve())
+    assert data["stages"][0]["params"]["other"] == "not-a-file.csv"  # left for the plugin to report
+    # a value written in the recipe being run stays relative to it
+    data = {"stages": [{"params": {"data": "data.csv"}}]}
+    _rebase_inherited_paths(data, {("stages", 0, "params", "data"): Mark(str(child_dir / "child.yaml"), 3, 3)},
+                            child_dir / "child.yaml")
+    assert data["stages"][0]["params"]["data"] == "data.csv"

@@ -7,9 +7,6 @@ cell:
   robot:
     params:
       hole_blocked_depth_mm: {left: 0.5}
-stages:
-  # paths are relative to the recipe that is run, so point at the shipped model from here
-  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
 expect:
   success: false
   peak_force_n_max: 100.0

@@ -6,9 +6,6 @@ name: regression_left_pose2
 cell:
   robot:
     params: {housing_pose: pose2}
-stages:
-  # paths are relative to the recipe that is run, so point at the shipped model from here
-  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
 expect:
   success: true
   cycle_time_s_max: 12.0

@@ -7,9 +7,6 @@ cell:
   robot:
     params:
       scanner_calibration_error: [0.9, 0.3, 0.0, 0.0, 0.0, 1.0]   # mm, mm, mm, deg, deg, deg
-stages:
-  # paths are relative to the recipe that is run, so point at the shipped model from here
-  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
 expect:
   success: true
   cycle_time_s_max: 12.0

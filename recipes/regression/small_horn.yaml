@@ -7,9 +7,6 @@ variant:
   name: small_horn
   horn: {diameter_mm: 8.0, height_mm: 3.5}
   housing: {hole_diameter_mm: 8.15}
-stages:
-  # paths are relative to the recipe that is run, so point at the shipped model from here
-  - {name: theta, kind: regressor, params: {model: ../models/right_contact_gpr.npz}}
 expect:
   success: true
   cycle_time_s_max: 12.0
