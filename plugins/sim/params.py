@@ -36,6 +36,10 @@ class SimUR5Params(StrictModel):
     contact_solimp: tuple[float, float, float, float, float] = Field(
         (0.999, 0.9995, 0.001, 0.5, 2.0), description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
     multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
+    ccd_tolerance_m: float = Field(
+        1e-9, gt=0, le=1e-6, description="MuJoCo ccd_tolerance (m) of the convex collider; must be far below the "
+        "micrometre penetrations of these mm-sized parts (MuJoCo's 1e-6 default gives spurious 0.5 mm contacts "
+        "on the hole's edge: force pops)")
     hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
     # --- brace, housings, horn nest
     brace_origin_mm: Vec3 = Field((450.0, 0.0, 0.0), description="brace frame {B} origin (top face centre) in base (mm)")

@@ -63,7 +63,8 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout) -> str:
     """Generate the cell's MJCF string."""
     root = ET.Element("mujoco", model="earphone_cell")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
-    opt = ET.SubElement(root, "option", timestep=_f(p.timestep_s), integrator="implicitfast", gravity="0 0 -9.81")
+    opt = ET.SubElement(root, "option", timestep=_f(p.timestep_s), integrator="implicitfast", gravity="0 0 -9.81",
+                        ccd_tolerance=_f(p.ccd_tolerance_m))
     ET.SubElement(opt, "flag", multiccd="enable" if p.multiccd else "disable")
     ET.SubElement(root, "size", memory="20M")
     vis = ET.SubElement(root, "visual")
