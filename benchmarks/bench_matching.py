@@ -183,5 +183,23 @@ def main(argv=None) -> None:
               f"median; worst {h.max():.3g} (the baseline has no bead step)")
 
 
+def collect(quick: bool = False) -> list:
+    """Figures for `python -m benchmarks`: accuracy and time of ours beside the Open3D baseline."""
+    from benchmarks.common import Figure
+
+    rows = run(4 if quick else 20, 2 if quick else 6, 2 if quick else 10)
+    figs = []
+    units = {"t_med": ("median translation error", "mm", "<= 0.05"), "t_max": ("worst translation error", "mm", "<= 0.1"),
+             "r_med": ("median rotation error", "deg", "<= 0.2"), "r_max": ("worst rotation error", "deg", "<= 0.5"),
+             "ms_med": ("median CPU time per housing", "ms", "<= 50")}
+    for source in rows["ours"]:
+        o = _stats(rows["ours"][source])
+        b = _stats(rows["baseline"][source]) if rows["baseline"].get(source) else None
+        for k, (name, unit, target) in units.items():
+            figs.append(Figure("matching", f"{source}: {name} ({o['n']} housings)", float(o[k]), unit,
+                               "Open3D FPFH+RANSAC+ICP", float(b[k]) if b else None, target=target))
+    return figs
+
+
 if __name__ == "__main__":
     main()

@@ -39,7 +39,7 @@ def _sweep(recipe: str, trials: int, executor: str, jobs: int, vary: list[str]) 
 
 def collect(quick: bool = False, recipe: str | None = None, trials: int | None = None) -> list[Figure]:
     recipe = recipe or (DEFAULT if (ROOT / DEFAULT).exists() else FALLBACK)
-    n = trials or (8 if quick else 40)
+    n = trials or (4 if quick else 40)
     vary = ["--vary", "variant.horn.mass_g=uniform(2.5,3.5)"]
     serial = _sweep(recipe, n, "local", 1, vary)
     jobs = os.cpu_count() or 1

@@ -38,7 +38,10 @@ def print_table(figs: list[Figure], title: str = "benchmarks") -> None:
     for f in figs:
         t.add_row(f.area, f.name, f"{fmt(f.value)} {f.unit}", f.baseline_name, f"{fmt(f.baseline_value)} {f.unit}",
                   fmt(f.gain), f.target)
-    Console(soft_wrap=True).print(t)
+    console = Console(soft_wrap=True)
+    if not console.is_terminal:
+        console = Console(soft_wrap=True, width=220)  # piped into a file: do not fold the table
+    console.print(t)
 
 
 def write_json(figs: list[Figure], path: str | Path) -> None:
