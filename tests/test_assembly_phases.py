@@ -84,6 +84,21 @@ def test_phase_IV_exits_on_the_inside_face(tmp_path):
     assert np.all(np.abs(fz - ph.p.press_force_n) < 0.5)
 
 
+def test_phase_IV_exits_on_a_face_that_stalls_it_before_min_slide(tmp_path):
+    """The rim already inside the hole (e.g. on a jam): a stiff face 0.02 mm ahead stops the slide short
+    of min_slide_mm; the phase ends once the horn has stalled against it, it does not push on to its timeout."""
+    u = np.array([1.0, 0.0, 0.0])
+    wall = PlaneContact(u * 0.00002, -u, 100 * K_N_PER_MM)
+    floor = PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)
+    robot, _, ctx, loop, ph = cell(tmp_path, [wall, floor], z0_mm=-0.1)
+    t0 = robot.robot_time_s()
+    out = ph.slide(u)
+    assert out["travel_mm"] < ph.p.min_slide_mm
+    assert robot.robot_time_s() - t0 < ph.p.wall_stall_s + 0.05  # not the 1 s phase timeout
+    assert ctx.state.phases[-1]["stalled"] is True
+    assert -float(loop.trace.w[-1][:3] @ u) >= ph.p.wall_force_n
+
+
 def test_phase_IV_without_an_inside_face_fails_at_the_travel_limit(tmp_path):
     robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)], z0_mm=-0.1)
     with pytest.raises(PhaseError, match="no inside face"):

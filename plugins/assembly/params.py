@@ -111,6 +111,10 @@ class SixPhaseParams(StrictModel):
     wall_force_n: float = Field(2.0, gt=0, le=50, description="phase IV exit: force from the inside face")
     min_slide_mm: float = Field(0.1, ge=0, le=5, description="phase IV travel before a wall force counts")
     max_slide_mm: float = Field(2.5, gt=0, le=20, description="phase IV travel limit")
+    wall_stall_s: float = Field(0.03, gt=0, le=1, description="phase IV also exits when the wall force has held "
+                                "this long with the horn stalled (before min_slide_mm: the rim is already inside)")
+    stall_travel_mm: float = Field(0.01, ge=0, le=1, description="travel over wall_stall_s under which the horn "
+                                   "counts as stalled against the face")
     align_tol_deg: float = Field(0.5, gt=0, le=10, description="phase V exit / success: horn to housing axis error")
     # --- phase VI
     insert_speed_mm_s: float = Field(8.0, gt=0, le=100, description="phase VI push speed along -z")

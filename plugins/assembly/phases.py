@@ -323,13 +323,21 @@ class Phases:
         cmd = self._force_mode(v, np.array([0, 0, p.press_force_n, 0, 0, 0]), XYZ)
         p0 = np.asarray(loop.pose()[:3])
         timeout = p.phase_timeout_s + p.max_slide_mm / p.slide_speed_mm_s
-        hits = 0
+        hits = stalled = 0
+        n_stall = max(3, int(round(p.wall_stall_s / loop.dt)))
+        travels: list[float] = []
         for _ in range(self._max_cycles(timeout)):
             s = loop.cycle(cmd)
             travel = float((np.asarray(s.pose[:3]) - p0) @ u * 1000.0)
-            hits = hits + 1 if -float(s.w[:3] @ u) >= p.wall_force_n and travel >= p.min_slide_mm else 0
-            if hits >= 3:  # three cycles in a row: the inside face, not a transient
-                self._end(log, travel_mm=travel)
+            travels.append(travel)
+            against = -float(s.w[:3] @ u) >= p.wall_force_n
+            hits = hits + 1 if against and travel >= p.min_slide_mm else 0
+            # pressed against a face that does not give way before min_slide_mm (the rim already inside the
+            # hole, e.g. on a jam): the face all the same, not a reason to keep pushing sideways
+            stalled = stalled + 1 if against else 0
+            stuck = stalled >= n_stall and abs(travel - travels[-n_stall]) <= p.stall_travel_mm
+            if hits >= 3 or stuck:  # three cycles in a row: the inside face, not a transient
+                self._end(log, travel_mm=travel, stalled=bool(stuck and hits < 3))
                 return {"travel_mm": travel}
             if travel > p.max_slide_mm:
                 raise PhaseError("IV", f"no inside face within {p.max_slide_mm} mm of slide")
