@@ -1,7 +1,7 @@
 """Every `$ command` shown in the docs is executed here, so the docs cannot rot.
 
 In fenced blocks of README.md and docs/*.md, a line `$ pipeline ...  # exit N` is run from the
-repository root (with runs/ redirected to a temporary folder); the lines after it, up to the next
+repository root (with runs/ redirected to a temporary folder per document); the lines after it, up to the next
 `$` line or the end of the block, must each appear in its output.
 """
 
@@ -46,6 +46,7 @@ def commands() -> list[tuple[str, int, str, int, list[str]]]:
 
 
 CMDS = commands()
+_RUNS: dict[str, Path] = {}  # one runs/ folder per document, so its commands can use each other's files
 
 
 def test_docs_have_executed_commands():
@@ -53,8 +54,9 @@ def test_docs_have_executed_commands():
 
 
 @pytest.mark.parametrize("doc,line,cmd,code,expect", CMDS, ids=[f"{c[0]}:{c[1]}" for c in CMDS])
-def test_doc_command(tmp_path, doc, line, cmd, code, expect):
-    argv = shlex.split(cmd.replace("runs/", f"{tmp_path}/runs/"))
+def test_doc_command(tmp_path_factory, doc, line, cmd, code, expect):
+    runs = _RUNS.setdefault(doc, tmp_path_factory.mktemp(doc.replace(".", "_")))
+    argv = shlex.split(cmd.replace("runs/", f"{runs}/runs/"))
     if argv[0] == "pipeline":
         argv = [sys.executable, "-m", "pipeline_core.cli", *argv[1:]]
     elif argv[0] == "python":
