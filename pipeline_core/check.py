@@ -54,6 +54,10 @@ def compare(expect: Expect, report: dict[str, Any]) -> list[Row]:
               if isinstance(m, dict) and m.get("score") is not None]
     bound("match_score", expect.match_score_min, min(scores) if scores else None, upper=False)
     rules = [ev.get("rule") for ev in report.get("safety_events", [])]
+    if expect.protective_stop is not None:
+        stopped = any(ev.get("stop_issued", True) for ev in report.get("safety_events", []))
+        rows.append(Row("protective stop", "yes" if expect.protective_stop else "no",
+                        ", ".join(map(str, rules)) or "none", stopped is expect.protective_stop))
     for rule in expect.safety_events_expected:
         rows.append(Row(f"safety event {rule}", "tripped", ", ".join(map(str, rules)) or "none", rule in rules))
     if expect.safety_events_forbidden:

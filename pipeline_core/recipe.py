@@ -60,6 +60,7 @@ class Expect(StrictModel):
     theta_error_deg_max: float | None = Field(None, gt=0)
     peak_force_n_max: float | None = Field(None, gt=0)
     match_score_min: float | None = Field(None, ge=0, le=1)
+    protective_stop: bool | None = Field(None, description="true: the run must end in a protective stop (any rule)")
     safety_events_expected: list[str] = Field(default_factory=list, description="guard rules that must trip")
     safety_events_forbidden: bool = Field(False, description="true: any safety event fails the check")
 

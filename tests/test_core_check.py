@@ -29,6 +29,9 @@ def test_compare_rows():
     assert got == {"success": True, "cycle_time_s": False, "peak_force_n": True, "theta_error_deg": True,
                    "match_score": False, "safety event force_rate": True, "safety event nan": False}
     assert not compare(Expect(safety_events_forbidden=True), report)[0].ok
+    assert compare(Expect(protective_stop=True), report)[0].ok
+    assert not compare(Expect(protective_stop=True), {**report, "safety_events": []})[0].ok
+    assert not compare(Expect(protective_stop=False), report)[0].ok
     # a figure the run did not report is a miss, never a pass
     assert compare(Expect(cycle_time_s_max=9), {"cycle_time_s": None})[0].ok is False
 

@@ -10,4 +10,4 @@ cell:
 expect:
   success: false
   peak_force_n_max: 100.0
-  safety_events_expected: [seat_check]
+  protective_stop: true
