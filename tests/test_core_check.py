@@ -63,3 +63,11 @@ def test_pytest_plugin_collects_regression_recipes(tmp_path):
     assert r.returncode == 1, out
     assert "1 failed, 1 passed" in out
     assert "regression recipe" in out and "safety event overload" in out and "MISS" in out
+
+
+def test_example_plugin_package_runs_its_regression_recipes_with_the_pytest_plugin():
+    pkg = ROOT / "examples" / "earphone-cell-knn"
+    r = subprocess.run([sys.executable, "-m", "pytest", "recipes/regression", "-p", "no:cacheprovider", "-p", "no:dash",
+                        "-rA"], capture_output=True, text=True, cwd=pkg, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1 passed" in r.stdout and "knn_taught" in r.stdout
