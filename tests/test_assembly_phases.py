@@ -100,9 +100,19 @@ def test_phase_IV_exits_on_a_face_that_stalls_it_before_min_slide(tmp_path):
 
 
 def test_phase_IV_without_an_inside_face_fails_at_the_travel_limit(tmp_path):
-    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)], z0_mm=-0.1)
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)], z0_mm=-0.1,
+                                   params=SixPhaseParams(max_position_error_mm=5.0))
     with pytest.raises(PhaseError, match="no inside face"):
         ph.slide(np.array([1.0, 0, 0]))
+
+
+def test_phase_IV_stops_without_retry_once_off_the_matched_axis_beyond_the_scanner_error(tmp_path):
+    robot, _, ctx, loop, ph = cell(tmp_path, [PlaneContact([0, 0, 0], [0, 0, 1], K_N_PER_MM)], z0_mm=-0.1)
+    with pytest.raises(PhaseError, match="misplaced") as exc:
+        ph.slide(np.array([0.6, 0.8, 0]))
+    assert exc.value.retryable is False
+    off_mm = float(np.linalg.norm(robot.pos[:2])) * 1000.0
+    assert ph.p.max_position_error_mm < off_mm < ph.p.max_position_error_mm + 0.05  # stopped at the limit
 
 
 def test_phase_VI_exits_at_the_seat_force_and_reports_depth(tmp_path):
@@ -156,6 +166,15 @@ def test_phase_II_reprobes_then_fails_when_the_regressor_contradicts_the_contact
     assert model.calls == ph.p.max_reprobes + 1
     info = ctx.state.phases[-1]
     assert info["uncertain"] and info["attempts"][1]["tilt_deg"] > info["attempts"][0]["tilt_deg"]
+
+
+def test_phase_II_regressor_outside_its_teaching_abstains_and_the_contact_decides(tmp_path):
+    robot, ctx, loop, ph = _on_rim(tmp_path, 60.0)
+    model = FixedPredictor([(240.0, 180.0)])  # the GP prior: "not taught here"; its mean is meaningless
+    est = ph.estimate_theta(model)
+    assert est["regressor_abstains"] is True
+    assert abs((est["theta_deg"] - 60.0 + 180.0) % 360.0 - 180.0) <= 20.0  # the probes' estimate, not 240°
+    assert est["std_deg"] <= ph.p.theta_std_max_deg
 
 
 def test_phase_II_without_a_side_to_rest_on_is_uncertain(tmp_path):

@@ -29,7 +29,7 @@ class SixPhaseParams(StrictModel):
 
     # --- pick (side rule)
     approach_clearance_mm: float = Field(8.0, gt=0, le=200, description="height above parts for free moves")
-    free_speed_mm_s: float = Field(600.0, gt=0, le=1000, description="TCP speed of free-space moves")
+    free_speed_mm_s: float = Field(1000.0, gt=0, le=1000, description="TCP speed of free-space moves (UR5: 1 m/s)")
     free_accel_mm_s2: float = Field(8000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
     free_rot_speed_deg_s: float = Field(140.0, gt=0, le=180, description="tool rotation speed of free moves")
     free_rot_accel_deg_s2: float = Field(1000.0, gt=0, le=10000, description="tool rotation acceleration of free moves")
@@ -90,6 +90,9 @@ class SixPhaseParams(StrictModel):
     theta_std_max_deg: float = Field(30.0, gt=0, le=180, description="max predictive std accepted for θ")
     theta_spread_max_deg: float = Field(
         60.0, gt=0, le=180, description="max disagreement of the predicted θ with the contact's centre of pressure")
+    regressor_abstain_std_deg: float = Field(
+        90.0, gt=0, le=360, description="a regressor std at or above this (outside its teaching) abstains: its "
+        "mean does not veto the contact estimate, θ is the contact's and must pass theta_std_max_deg alone")
     max_reprobes: int = Field(1, ge=0, le=5, description="re-probes before an uncertain θ fails the phase")
     theta_offset_deg: float = Field(0.0, description="added to the predicted θ (regressor convention)")
     # --- phases III-V
@@ -104,13 +107,16 @@ class SixPhaseParams(StrictModel):
     delta_deg: float = Field(6.0, gt=0, le=30, description="phase III tilt δ about the horn's y axis")
     tilt_speed_deg_s: float = Field(120.0, gt=0, le=1000, description="tilt/untilt speed (phases III and V)")
     align_speed_deg_s: float = Field(40.0, gt=0, le=500, description="phase V untilt speed")
-    seek_speed_mm_s: float = Field(4.0, ge=0, le=50, description="speed towards the contact while a force-"
+    seek_speed_mm_s: float = Field(2.0, ge=0, le=50, description="speed towards the contact while a force-"
                                    "controlled axis is under half its desired force")
     press_force_n: float = Field(2.0, gt=0, le=50, description="axial force held while sliding (phase IV)")
     slide_speed_mm_s: float = Field(10.0, gt=0, le=100, description="phase IV slide speed towards the hole axis")
     wall_force_n: float = Field(2.0, gt=0, le=50, description="phase IV exit: force from the inside face")
     min_slide_mm: float = Field(0.1, ge=0, le=5, description="phase IV travel before a wall force counts")
     max_slide_mm: float = Field(2.5, gt=0, le=20, description="phase IV travel limit")
+    max_position_error_mm: float = Field(
+        2.0, gt=0, le=20, description="phase IV stops (no retry) when the horn gets this far off the matched hole "
+        "axis: a correction beyond the scanner's expected error (±1 mm) means a misplaced housing")
     wall_stall_s: float = Field(0.03, gt=0, le=1, description="phase IV also exits when the wall force has held "
                                 "this long with the horn stalled (before min_slide_mm: the rim is already inside)")
     stall_travel_mm: float = Field(0.01, ge=0, le=1, description="travel over wall_stall_s under which the horn "

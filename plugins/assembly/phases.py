@@ -33,10 +33,11 @@ class PhaseLog:
 class PhaseError(RuntimeError):
     """A phase could not reach its exit condition (the caller turns it into a protective stop)."""
 
-    def __init__(self, phase: str, reason: str):
+    def __init__(self, phase: str, reason: str, retryable: bool = True):
         super().__init__(f"phase {phase}: {reason}")
         self.phase = phase
         self.reason = reason
+        self.retryable = retryable  # False: retrying from phase I cannot help (e.g. the housing is not there)
 
 
 def axial_force_n(s: Sample) -> float:
@@ -232,16 +233,19 @@ class Phases:
             if not np.isfinite(sd_r):
                 sd_r = p.theta_std_unknown_deg
             disagree = float(abs((th_r - th_c + 180.0) % 360.0 - 180.0))
+            # a regressor whose std says "outside what I was taught" abstains: its mean neither vetoes the
+            # contact estimate nor moves the fused θ (whose std then is the contact's, still checked below)
+            abstains = sd_r >= p.regressor_abstain_std_deg
             wr, wc = 1.0 / sd_r**2, 1.0 / sd_c**2
             th = float(np.rad2deg(np.angle(wr * np.exp(1j * np.deg2rad(th_r)) + wc * np.exp(1j * np.deg2rad(th_c))))
                        % 360.0)
             sd = float(1.0 / np.sqrt(wr + wc))
             rise = float(np.ptp(z))
-            ok = (disagree <= p.theta_spread_max_deg and sd <= p.theta_std_max_deg and rise >= p.min_support_rise_mm
+            ok = ((abstains or disagree <= p.theta_spread_max_deg) and sd <= p.theta_std_max_deg and rise >= p.min_support_rise_mm
                   and sd_c <= p.theta_contact_std_max_deg)
             tries.append({"theta_deg": th, "std_deg": sd, "theta_regressor_deg": th_r, "std_regressor_deg": sd_r,
                           "theta_contact_deg": th_c, "std_contact_deg": sd_c, "disagree_deg": disagree,
-                          "tilt_deg": tilt, "support_rise_mm": rise, "wrench_phi": np.round(W_phi, 4).tolist(),
+                          "regressor_abstains": bool(abstains), "tilt_deg": tilt, "support_rise_mm": rise, "wrench_phi": np.round(W_phi, 4).tolist(),
                           "probe_rise_mm": (z - z.min()).round(4).tolist()})
             if ok:
                 self._end(log, **tries[-1], reprobes=attempt)
@@ -341,6 +345,11 @@ class Phases:
                 return {"travel_mm": travel}
             if travel > p.max_slide_mm:
                 raise PhaseError("IV", f"no inside face within {p.max_slide_mm} mm of slide")
+            off_mm = float(np.linalg.norm(np.asarray(s.pose[:2]))) * 1000.0  # {T} = matched {H}: off its axis
+            if off_mm > p.max_position_error_mm:
+                raise PhaseError("IV", f"the horn is {off_mm:.2f} mm off the matched hole axis, more than "
+                                 f"max_position_error_mm {p.max_position_error_mm}: housing misplaced (or the "
+                                 "scanner's calibration is off)", retryable=False)
         raise PhaseError("IV", f"no inside face within {timeout:.2f} s")
 
     # ---------------------------------------------------------------- phase V
