@@ -123,8 +123,8 @@ class SixPhaseExecutor:
         R_place = tool_down(float(np.arctan2(x_tool[1], x_tool[0])))  # tool z along -z_H, bead kept
         origin = np.zeros(3)
         loop.move_to(pose_above(origin, R_place, p.approach_clearance_mm), p.free_speed_mm_s, tol_mm=0.1)
-        loop.move_to(pose_above(origin, R_place, p.approach_height_mm), p.grasp_speed_mm_s, tol_mm=0.03,
-                     tol_deg=0.05)
+        loop.move_to(pose_above(origin, R_place, p.approach_height_mm), p.grasp_speed_mm_s, tol_mm=0.01,
+                     tol_deg=0.02)
         loop.tare()  # sensor tared in free space, tool still, right before contact
         ctx.record_phase("transfer", t1, robot.robot_time_s())
 

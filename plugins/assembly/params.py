@@ -29,7 +29,7 @@ class SixPhaseParams(StrictModel):
 
     # --- pick (side rule)
     approach_clearance_mm: float = Field(8.0, gt=0, le=200, description="height above parts for free moves")
-    free_speed_mm_s: float = Field(1000.0, gt=0, le=1000, description="TCP speed of free-space moves (UR5: 1 m/s)")
+    free_speed_mm_s: float = Field(600.0, gt=0, le=1000, description="TCP speed of free-space moves")
     free_accel_mm_s2: float = Field(8000.0, gt=0, le=20000, description="TCP acceleration of free-space moves")
     free_rot_speed_deg_s: float = Field(140.0, gt=0, le=180, description="tool rotation speed of free moves")
     free_rot_accel_deg_s2: float = Field(1000.0, gt=0, le=10000, description="tool rotation acceleration of free moves")
@@ -107,7 +107,7 @@ class SixPhaseParams(StrictModel):
     delta_deg: float = Field(6.0, gt=0, le=30, description="phase III tilt δ about the horn's y axis")
     tilt_speed_deg_s: float = Field(120.0, gt=0, le=1000, description="tilt/untilt speed (phases III and V)")
     align_speed_deg_s: float = Field(40.0, gt=0, le=500, description="phase V untilt speed")
-    seek_speed_mm_s: float = Field(2.0, ge=0, le=50, description="speed towards the contact while a force-"
+    seek_speed_mm_s: float = Field(4.0, ge=0, le=50, description="speed towards the contact while a force-"
                                    "controlled axis is under half its desired force")
     press_force_n: float = Field(2.0, gt=0, le=50, description="axial force held while sliding (phase IV)")
     slide_speed_mm_s: float = Field(10.0, gt=0, le=100, description="phase IV slide speed towards the hole axis")
