@@ -205,7 +205,7 @@ def figures(res: dict) -> list:
 
 def collect(quick: bool = False) -> list:
     """For `python -m benchmarks`: a small run when quick (the full one is 200 trials)."""
-    return figures(run(8 if quick else 200, 2 if quick else 10))
+    return figures(run(4 if quick else 200, 1 if quick else 10))
 
 
 def main(argv=None) -> dict:
