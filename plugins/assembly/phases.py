@@ -227,6 +227,7 @@ class Phases:
             # the taught contact: tilt towards the supported side's centre φ, rim on the face (Fig. 6)
             W_phi, _ = self.probe(float(np.rad2deg(phi)), tilt, R_flat)
             self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.1, settle_s=0.03)
+            tcp_pose = [round(float(x), 7) for x in self.loop.robot.getActualTCPPose()]  # where θ is judged
             theta, std = model.predict(np.asarray([W_phi]))
             th_r = float((float(np.asarray(theta, float).ravel()[0]) + p.theta_offset_deg) % 360.0)
             sd_r = float(np.asarray(std, float).ravel()[0])
@@ -246,7 +247,7 @@ class Phases:
             tries.append({"theta_deg": th, "std_deg": sd, "theta_regressor_deg": th_r, "std_regressor_deg": sd_r,
                           "theta_contact_deg": th_c, "std_contact_deg": sd_c, "disagree_deg": disagree,
                           "regressor_abstains": bool(abstains), "tilt_deg": tilt, "support_rise_mm": rise, "wrench_phi": np.round(W_phi, 4).tolist(),
-                          "probe_rise_mm": (z - z.min()).round(4).tolist()})
+                          "probe_rise_mm": (z - z.min()).round(4).tolist(), "tcp_pose_base": tcp_pose})
             if ok:
                 self._end(log, **tries[-1], reprobes=attempt)
                 return tries[-1] | {"attempts": tries}

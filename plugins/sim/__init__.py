@@ -40,9 +40,15 @@ def pipeline_register_commands(cli):
 
 @hookimpl
 def pipeline_run_end(context, report):
-    """With ``render_report_png: true`` on sim_ur5, render the final cell to OUT/cell.png."""
+    """Sim-only evaluation: the phase II θ error against the simulator's truth
+    (``extra.theta_error_deg``, for regression expectations and sweeps); and, with
+    ``render_report_png: true`` on sim_ur5, a render of the final cell to OUT/cell.png."""
     robot = context.robot
     world = getattr(robot, "world", None)
+    if world is not None and type(robot).__name__ == "SimUR5":
+        from .truth import theta_error
+
+        report.setdefault("extra", {}).update(theta_error(world, context.variant.side, report))
     params = getattr(robot, "p", None)
     if world is None or not getattr(params, "render_report_png", False) or type(robot).__name__ != "SimUR5":
         return

@@ -10,5 +10,6 @@ expect:
   success: true
   cycle_time_s_max: 12.0
   peak_force_n_max: 60.0
+  theta_error_deg_max: 45.0   # phase II θ against the sim's truth (measured 4-32°)
   match_score_min: 0.9
   safety_events_forbidden: true
