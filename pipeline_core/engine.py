@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -126,8 +127,8 @@ class RunContext:
 
     def rng(self, stream: str) -> np.random.Generator:
         """A generator seeded from the run seed and ``stream``: same seed, same run."""
-        digest = int.from_bytes(stream.encode()[:16].ljust(16, b"\0"), "little")
-        return np.random.default_rng([self.seed, digest, len(stream)])
+        digest = int.from_bytes(hashlib.blake2b(stream.encode(), digest_size=8).digest(), "little")
+        return np.random.default_rng([self.seed, digest])
 
     def robot_time_s(self) -> float | None:
         robot = self.robot

@@ -197,3 +197,16 @@ def test_write_atomic_gives_ordinary_permissions(tmp_path):
         os.umask(umask)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
     assert (tmp_path / "a.txt").read_text() == "x"
+
+
+def test_rng_streams_are_seeded_and_distinct(tmp_path, fixture_plugins):
+    from pipeline_core.engine import RunContext
+
+    def ctx(seed):
+        return RunContext(None, tmp_path, seed, {})
+
+    a = ctx(1).rng("sim.sensor.noise.left").random(4)
+    assert (a == ctx(1).rng("sim.sensor.noise.left").random(4)).all()
+    # streams that share a long prefix, or differ only in the seed, differ
+    assert not (a == ctx(1).rng("sim.sensor.noise.right").random(4)).all()
+    assert not (a == ctx(2).rng("sim.sensor.noise.left").random(4)).all()

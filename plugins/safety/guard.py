@@ -135,13 +135,18 @@ class WrenchGuard:
         self._last_fresh_s: float | None = None
         self._hist: list[tuple[float, np.ndarray]] = []
 
-    def now_s(self) -> float:
+    def _robot_time(self) -> float:
+        """Robot time (s); monotonic wall time for a backend without a controller clock. May raise."""
         if self._clock is not None:
             return float(self._clock())
         try:
             return float(self._robot.robot_time_s())
         except NotImplementedError:
             return time.monotonic()
+
+    def now_s(self) -> float:
+        try:
+            return self._robot_time()
         except Exception as exc:  # noqa: BLE001
             self.trip("connection_lost", f"robot.robot_time_s raised {type(exc).__name__}: {exc}")
             raise  # unreachable: trip always raises
@@ -238,12 +243,8 @@ class WrenchGuard:
         raise SafetyStop(self.event)
 
     def _safe_time(self) -> float | None:
-        if self._clock is not None:
-            return float(self._clock())
         try:
-            return float(self._robot.robot_time_s())
-        except NotImplementedError:
-            return time.monotonic()
+            return self._robot_time()
         except Exception:  # noqa: BLE001 - the robot is gone; the event still gets recorded
             return None
 
