@@ -5,6 +5,7 @@
 #   bash scripts/bootstrap.sh run   [extra `pipeline run` options]
 #   bash scripts/bootstrap.sh test  [extra pytest options]
 #   bash scripts/bootstrap.sh setup (only set up)
+#   bash scripts/bootstrap.sh upgrade [pytest options]  (re-lock to the newest allowed versions, then test)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mode="${1:-run}"
@@ -36,15 +37,33 @@ if [ ${#missing[@]} -gt 0 ]; then
   fi
 fi
 
-[ -x .venv/bin/python ] || "$py" -m venv .venv
-.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade "pip>=24"
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" -e examples/earphone-cell-knn
+# uv from the registry, pinned with its hashes (scripts/uv-requirements.txt), in its own small venv
+uv=.tools/bin/uv
+if ! { [ -x "$uv" ] && "$uv" --version 2>/dev/null | grep -qF "uv $(sed -n 's/^uv==\([^ ]*\).*/\1/p' scripts/uv-requirements.txt) "; }; then
+  rm -rf .tools
+  "$py" -m venv .tools
+  .tools/bin/python -m pip install -q --disable-pip-version-check --no-deps --require-hashes \
+    -r scripts/uv-requirements.txt
+fi
+export UV_PYTHON="$py" UV_PYTHON_DOWNLOADS=never UV_PROJECT_ENVIRONMENT=.venv
+# Exactly the lock (uv.lock: every package, transitive ones included, pinned with its hashes), never a fresh
+# resolve: the project, all its extras and the example plugin (a workspace member), editable.
+sync() { "$uv" sync -q --frozen --all-extras --all-packages "$@"; }
 
 case "$mode" in
-  setup) echo "set up: .venv/bin/pipeline is ready" ;;
-  run)  exec .venv/bin/pipeline run recipes/left_housing.yaml "$@" ;;
-  test) .venv/bin/ruff check .
-        .venv/bin/mypy
-        exec .venv/bin/python -m pytest tests recipes/regression -q "$@" ;;
-  *)    echo "usage: bash scripts/bootstrap.sh [run|test|setup] [options]" >&2; exit 2 ;;
+  setup) sync; echo "set up: .venv/bin/pipeline is ready" ;;
+  run)   sync; exec .venv/bin/pipeline run recipes/left_housing.yaml "$@" ;;
+  test)  # the lock must agree with pyproject.toml: a dependency edited without `uv lock` fails here
+         "$uv" lock --check -q || { echo "uv.lock does not match pyproject.toml: run .tools/bin/uv lock" >&2; exit 1; }
+         sync
+         .venv/bin/ruff check .
+         .venv/bin/mypy
+         exec .venv/bin/python -m pytest tests recipes/regression -q "$@" ;;
+  upgrade)  # meet drift on purpose: the newest versions pyproject.toml allows, locked, then the whole test run
+         "$uv" lock --upgrade
+         sync
+         .venv/bin/ruff check .
+         .venv/bin/mypy
+         exec .venv/bin/python -m pytest tests recipes/regression -q "$@" ;;
+  *)     echo "usage: bash scripts/bootstrap.sh [run|test|setup|upgrade] [options]" >&2; exit 2 ;;
 esac
