@@ -14,7 +14,7 @@ from earphone_plugins.assembly.motion import ControlLoop
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.primitives import pose_above
-from earphone_plugins.learning.teach import TeachParams
+from earphone_plugins.learning.teach_params import TeachParams
 from earphone_plugins.learning.teach_phase2 import teach_phase2
 
 HOLE_XY_M = np.array([0.01, -0.02])

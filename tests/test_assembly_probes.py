@@ -238,7 +238,7 @@ def test_an_unknown_probe_mode_is_refused_at_validation_with_the_closest_key(tmp
 
 
 def test_the_taught_contact_is_one_model_for_teach_and_the_executor():
-    from earphone_plugins.learning.teach import TeachParams
+    from earphone_plugins.learning.teach_params import TeachParams
     from earphone_plugins.parts.probe import ProbeParams
 
     ex, te = SixPhaseParams().probe, TeachParams().probe

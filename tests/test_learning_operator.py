@@ -17,8 +17,8 @@ from scipy.spatial.transform import Rotation
 from earphone_plugins.assembly.motion import gravity_wrench
 from earphone_plugins.cellio.params import UrRtdeParams
 from earphone_plugins.cellio.ur_robot import UrRtdeRobot
-from earphone_plugins.learning.operator import OperatorParams, ScriptedKeys, operator_teach
-from earphone_plugins.learning.teach import TeachParams
+from earphone_plugins.learning.operator import ScriptedKeys, operator_teach
+from earphone_plugins.learning.teach_params import OperatorParams, TeachParams
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard
 from pipeline_core.errors import SafetyStop
 from pipeline_core.interfaces import ForceTorqueSensor, WrenchSample

@@ -17,7 +17,8 @@ from pydantic import BaseModel, ConfigDict
 
 from earphone_plugins.learning.dataset import load_dataset
 from earphone_plugins.learning.methods import load_predictor, predictor, save, train
-from earphone_plugins.learning.registry import Fitted, methods_of
+from earphone_plugins.learning.contract import Fitted
+from earphone_plugins.learning.registry import methods_of
 from pipeline_core import hookimpl
 from pipeline_core.engine import Engine
 from pipeline_core.errors import PluginError, UserInputError

@@ -19,7 +19,8 @@ from earphone_plugins.learning.angles import err_deg
 from earphone_plugins.learning.cellrun import open_cell, pick_horn, run_teach
 from earphone_plugins.learning.contact_gpr import contact_angle_deg
 from earphone_plugins.learning.dataset import load_dataset
-from earphone_plugins.learning.teach import TeachParams, teach
+from earphone_plugins.learning.teach import teach
+from earphone_plugins.learning.teach_params import TeachParams
 from pipeline_core import hookimpl
 from pipeline_core import transforms as tf
 from pipeline_core.errors import SafetyStop

@@ -14,7 +14,8 @@ from pipeline_core import hookimpl
 @hookimpl
 def pipeline_addhooks(pluginmanager):
     from . import hookspecs
-    from .registry import REGISTRY_PLUGIN, MethodsPlugin
+    from .registry import REGISTRY_PLUGIN
+    from .stages import MethodsPlugin
 
     pluginmanager.add_hookspecs(hookspecs)
     # the method registry lives with this manager; it registers one regressor stage per method

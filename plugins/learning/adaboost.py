@@ -36,6 +36,7 @@ from pipeline_core.errors import UserInputError
 from pipeline_core.limits import Seed
 
 from .angles import err_deg, from_sincos, to_sincos
+from .contract import Fitted
 from .gp import (
     SQRT3,
     RowLimit,
@@ -48,7 +49,6 @@ from .gp import (
     standardizer,
 )
 from .modelio import require
-from .registry import Fitted
 
 
 class AdaBoostGprParams(RowLimit):

@@ -18,7 +18,8 @@ from pipeline_core.errors import Issue, UserInputError
 from pipeline_core.validation import validate
 
 from .dataset import write_dataset
-from .teach import R_DOWN, TeachParams, sidecar, teach
+from .teach import R_DOWN, sidecar, teach
+from .teach_params import TeachParams
 
 PICK_CLEARANCE_MM = 20.0
 GRIPPER_OUTPUT = 0

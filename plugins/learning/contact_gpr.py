@@ -30,6 +30,7 @@ from pipeline_core.errors import UserInputError
 from pipeline_core.limits import Seed
 
 from .angles import circmean_deg, wrap180, wrap360
+from .contract import Fitted
 from .gp import (
     RowLimit,
     bound_rows,
@@ -41,7 +42,6 @@ from .gp import (
     sk_kernel,
 )
 from .modelio import require
-from .registry import Fitted
 
 
 class ContactGprParams(RowLimit):

@@ -20,7 +20,7 @@ def pipeline_register_theta_methods(register: MethodRegister) -> None:
 
     Called once per plugin manager, after every plugin is registered and before the stages are
     collected. Call ``register.method(name, fit=, predictor=, params=, description=)`` for each
-    method (see ``plugins.learning.registry.Method`` for the contract of ``fit`` and ``predictor``).
+    method (see ``earphone_plugins.learning.contract.Method`` for the contract of ``fit`` and ``predictor``).
     Each method becomes a regressor stage ``name``, a ``pipeline train --method name`` and a
     ``pipeline evaluate --methods`` entry; its model files record ``method: name``. Returns nothing;
     a name registered twice is an error naming both providers.

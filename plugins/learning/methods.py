@@ -16,9 +16,10 @@ from pydantic import BaseModel
 from pipeline_core.errors import Issue, UserInputError
 from pipeline_core.validation import validate
 
+from .contract import Fitted, Method
 from .dataset import Dataset
 from .modelio import load_model, save_model
-from .registry import Fitted, Method, MethodRegister, installed_methods
+from .registry import MethodRegister, installed_methods
 
 
 def register_builtin_methods(register: MethodRegister) -> None:

@@ -29,37 +29,18 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-from pydantic import Field
 from scipy.spatial.transform import Rotation
 
 from pipeline_core import transforms as tf
 from pipeline_core.errors import UserInputError
-from pipeline_core.variant import StrictModel
+
+from .teach_params import OperatorParams
 
 if TYPE_CHECKING:
     from rich.live import Live
 
 KEYS = {"r": "record", "\r": "record", "\n": "record", "x": "redo", "s": "skip", "q": "finish", "a": "abort",
         "\x1b": "abort"}
-
-
-class OperatorParams(StrictModel):
-    """Operator teaching (times in seconds, forces in N)."""
-
-    force_window_n: float = Field(1.0, gt=0, le=20, description="ready when |F| is within this of the taught force")
-    ready_hold_s: float = Field(0.3, gt=0, le=10, description="... for this long")
-    record_s: float = Field(0.1, gt=0, le=5, description="a record is the mean wrench over this last span")
-    guide_speed_mm_s: float = Field(5.0, gt=0, le=50, description="force mode: speed limit of the guided axes")
-    guide_rot_speed_deg_s: float = Field(10.0, gt=0, le=90, description="force mode: rotation speed limit")
-    press_speed_mm_s: float = Field(2.0, gt=0, le=20, description="force mode: speed limit along −z_H")
-    tool_mass_kg: float = Field(0.353, ge=0, le=5, description="mass below the sensor (gripper + horn), for the "
-                                "gravity compensation per pose (the executor's tool_mass_kg)")
-    tool_com_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 30.0), description="its centre of mass in "
-                                                          "the sensor frame (the executor's tool_com_sensor_mm)")
-    tcp_in_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 60.0), description="TCP origin in the sensor "
-                                                         "frame: the view shows the torque about it")
-    view_rate_hz: float = Field(10.0, gt=0, le=60, description="live view refresh rate")
-    max_wait_s: float = Field(600.0, gt=0, le=7200, description="a point left this long ends in a protective stop")
 
 
 class KeySource(Protocol):

@@ -2,11 +2,13 @@
 
 The learning plugin registers its own methods (svr, gpr, adaboost_gpr, contact_gpr) through that
 hook exactly as an outside plugin does (``examples/earphone-cell-knn`` adds ``knn_theta``). Every
-registered method gets a regressor stage of the same name, and ``pipeline train``, ``evaluate`` and
-``table3`` read the registry. Light on purpose: numpy and pydantic only, no fitting code.
+registered method gets a regressor stage of the same name (:mod:`.stages`), and ``pipeline train``,
+``evaluate`` and ``table3`` read the registry. Light on purpose: pydantic only, no fitting code. The
+value types a method is made of are in :mod:`.contract`.
 
 The registry lives with its plugin manager (a small plugin object that the learning plugin adds in
-``pipeline_addhooks``), so a manager built by a test never sees another manager's methods.
+``pipeline_addhooks``, :class:`.stages.MethodsPlugin`), so a manager built by a test never sees another
+manager's methods.
 """
 
 from __future__ import annotations
@@ -14,55 +16,20 @@ from __future__ import annotations
 import difflib
 import re
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 from pydantic import BaseModel
 
-from pipeline_core import hookimpl
 from pipeline_core.errors import Issue, PluginError, UserInputError
-from pipeline_core.plugins import call_registration
+
+from .contract import STAGE_KEYS, Method
 
 if TYPE_CHECKING:
     import pluggy
 
-    from pipeline_core.registry import Register
-
 #: name under which the per-manager registry object is registered with the plugin manager
 REGISTRY_PLUGIN = "learning.methods"
-#: stage parameters every regressor stage has; a method's training parameters may not use these names
-STAGE_KEYS = ("model", "data")
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
-
-
-@dataclass
-class Fitted:
-    """What a method's ``fit`` returns: its method name, float arrays for the model file (``.npz``, no
-    pickle), JSON-able info, and (in memory only) the objects it came from (tests and benchmarks)."""
-
-    method: str
-    arrays: dict[str, np.ndarray]
-    info: dict = field(default_factory=dict)
-    sklearn: object = None
-
-
-@dataclass(frozen=True)
-class Method:
-    """A registered θ regressor method.
-
-    * ``params``: pydantic model of its training parameters (every field with a default);
-    * ``fit(wrench (n, 6) N and N·m, theta_deg (n,), params) -> Fitted`` (its ``method`` is ``name``);
-    * ``predictor(arrays, file) -> object`` with ``predict(wrench (m, 6)) -> (theta_deg (m,), std_deg (m,))``,
-      built from the arrays ``fit`` returned or a model file held (``file`` names it in errors).
-    """
-
-    name: str
-    params: type[BaseModel]
-    fit: Callable[..., Any]
-    predictor: Callable[..., Any]
-    description: str = ""
-    provider: str = "?"
 
 
 class MethodRegister:
@@ -122,38 +89,6 @@ class MethodRegistry(Mapping[str, Method]):
             msg += f"; did you mean {close[0]!r}?"
         msg += f" (installed: {', '.join(self._methods) or 'none'}; see `pipeline plugins`)"
         raise UserInputError([Issue(file or where, None, None, "method", msg)])
-
-
-class MethodsPlugin:
-    """Added to the plugin manager by the learning plugin's ``pipeline_addhooks``: collects the methods
-    (once, after every plugin is registered) and registers one regressor stage per method."""
-
-    def __init__(self, pm: pluggy.PluginManager):
-        self._pm = pm
-        self._registry: MethodRegistry | None = None
-
-    @property
-    def registry(self) -> MethodRegistry:
-        if self._registry is None:
-            methods: dict[str, Method] = {}
-            # plugin by plugin, in call order (the learning plugin's is `tryfirst`), so each method knows
-            # who registered it
-            call_registration(self._pm.hook.pipeline_register_theta_methods, MethodRegister(methods))
-            self._registry = MethodRegistry(methods)
-        return self._registry
-
-    @hookimpl
-    def pipeline_register_stages(self, register: Register) -> None:
-        from .stages import stage_factory, stage_params
-
-        asked = register.provider
-        try:
-            for m in self.registry.values():
-                register.provider = m.provider  # the stage is the method's: `pipeline plugins` names its provider
-                register.stage("regressor", m.name, factory=stage_factory(m), params=stage_params(m),
-                               produces={"theta_model"}, description=m.description)
-        finally:
-            register.provider = asked
 
 
 def methods_of(pm: pluggy.PluginManager) -> MethodRegistry:

@@ -13,6 +13,7 @@ from pipeline_core.limits import Seed
 from pipeline_core.variant import StrictModel
 
 from .angles import from_sincos, sincos_std_deg, to_sincos
+from .contract import Fitted
 from .gp import (
     RowLimit,
     bound_rows,
@@ -25,7 +26,6 @@ from .gp import (
     standardizer,
 )
 from .modelio import require
-from .registry import Fitted
 
 
 class GprParams(RowLimit):

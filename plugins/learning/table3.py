@@ -70,7 +70,7 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
     from pipeline_core.recipe import load_recipe
 
     from .cellrun import run_teach
-    from .teach import TeachParams
+    from .teach_params import TeachParams
 
     out_dir = Path(out_dir)
     plan = [(TRAIN["pose"], TRAIN["n_points"], TRAIN["spacing_deg"], "train_pose0_8deg.csv", 0)]

@@ -32,7 +32,8 @@ from scipy.spatial.transform import Rotation
 
 from pipeline_core.errors import UserInputError
 
-from .teach import TeachParams, TeachResult, _tick, theta_prime_deg
+from .teach import TeachResult, _tick, theta_prime_deg
+from .teach_params import TeachParams
 
 MM = 1e-3
 

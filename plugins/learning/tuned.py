@@ -24,9 +24,9 @@ from pydantic import Field
 from pipeline_core.variant import StrictModel
 
 from .angles import from_sincos, sincos_std_deg
+from .contract import Fitted
 from .gp import matern32, pairwise_dist
 from .modelio import require
-from .registry import Fitted
 
 
 class TunedParams(StrictModel):
@@ -39,7 +39,8 @@ def make_fit(kind: str, target: str, name: str):
     def fit(W, theta_deg, p: TunedParams) -> Fitted:
         from .tuned_cv import fit_tuned  # scikit-learn: imported when a model is fitted, not at registration
 
-        return fit_tuned(kind, target, np.asarray(W, float), np.asarray(theta_deg, float), p, name)
+        return fit_tuned(kind, target, np.asarray(W, float), np.asarray(theta_deg, float), name,
+                         standardize=p.standardize, n_splits=p.n_splits, seed=p.seed)
 
     fit.__name__ = f"fit_{name}"
     return fit

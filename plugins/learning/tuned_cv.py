@@ -10,9 +10,8 @@ from sklearn.model_selection import GridSearchCV, KFold
 from sklearn.svm import SVR
 
 from .angles import err_deg, from_sincos, to_sincos
+from .contract import Fitted
 from .gp import kernel_params, standardizer
-from .registry import Fitted
-from .tuned import TunedParams
 
 SVR_GRID = {"C": list(np.logspace(-1, 4, 6)), "epsilon": [0.01, 0.05, 0.2], "gamma": list(np.logspace(-4, 1, 6))}
 GPR_GRID = {"length_scale": list(np.logspace(-1, 3, 9)), "noise_level": [1e-4, 1e-3, 1e-2, 1e-1]}
@@ -84,11 +83,14 @@ def _cv_info(search) -> dict:
             len(search.cv_results_["params"]), "folds": search.n_splits_, "scope": "training set only"}
 
 
-def fit_tuned(kind: str, target: str, W, theta_deg, p: TunedParams, name: str) -> Fitted:
-    mean, scale = standardizer(W, p.standardize)
+def fit_tuned(kind: str, target: str, W, theta_deg, name: str, *, standardize: bool, n_splits: int,
+              seed: int) -> Fitted:
+    """Method ``name``: ``kind`` (svr, gpr) on ``target`` (sincos, raw), its hyper-parameters by ``n_splits``-fold
+    CV (folds shuffled with ``seed``) on the wrenches ``W`` (z-scored if ``standardize``)."""
+    mean, scale = standardizer(W, standardize)
     X = (W - mean) / scale
     base = SvrAngle(target) if kind == "svr" else GprAngle(target)
-    search = cv_search(base, SVR_GRID if kind == "svr" else GPR_GRID, X, theta_deg, p.n_splits, p.seed)
+    search = cv_search(base, SVR_GRID if kind == "svr" else GPR_GRID, X, theta_deg, n_splits, seed)
     est = search.best_estimator_
     arrays = {"x_mean": mean, "x_scale": scale, "X": X, "raw": np.array(1.0 if target == "raw" else 0.0)}
     if kind == "svr":

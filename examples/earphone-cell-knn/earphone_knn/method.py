@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from earphone_plugins.learning.modelio import require
-from earphone_plugins.learning.registry import Fitted
+from earphone_plugins.learning.contract import Fitted
 
 METHOD = "knn_theta"
 
