@@ -34,8 +34,12 @@ def measure(methods=METHODS, k: int = 15, seeds=SEEDS) -> dict:
     from earphone_plugins.learning.active import select
     from earphone_plugins.learning.dataset import Dataset
     from earphone_plugins.learning.evaluate import evaluate
+    from earphone_plugins.learning.registry import methods_of
     from earphone_plugins.learning.table3 import model_datasets
+    from pipeline_core.plugins import get_plugins
     from pipeline_core.variant import Variant
+
+    installed = methods_of(get_plugins())
 
     out = {m: {"uniform45": []} | {r[0]: [] for r in RULES} for m in methods}
     with tempfile.TemporaryDirectory() as tmp:
@@ -43,10 +47,11 @@ def measure(methods=METHODS, k: int = 15, seeds=SEEDS) -> dict:
             d = model_datasets(Variant(), s, f"{tmp}/{s}")
             W, th = d.train.wrench, d.train.theta_deg
             for m in methods:
-                out[m]["uniform45"].append(evaluate(d.train, d.tests, [m]).methods[m]["rmse_deg"])
+                out[m]["uniform45"].append(evaluate(d.train, d.tests, [m], methods=installed).methods[m]["rmse_deg"])
                 for label, criterion, screen in RULES:
-                    idx = select(W, k, seed=s, criterion=criterion, method=m, label=th, screen=screen)
-                    ev = evaluate(Dataset(W[idx], th[idx]), d.tests, [m])
+                    idx = select(W, k, seed=s, criterion=criterion, method=m, label=th, screen=screen,
+                                 methods=installed)
+                    ev = evaluate(Dataset(W[idx], th[idx]), d.tests, [m], methods=installed)
                     out[m][label].append(ev.methods[m]["rmse_deg"])
     return {m: {k_: np.asarray(v, float) for k_, v in rows.items()} for m, rows in out.items()}
 

@@ -97,6 +97,7 @@ class RecipeSetup:
     def get(self, side: str) -> dict:
         if side not in self._cache:
             from earphone_plugins.learning.methods import load_predictor
+            from earphone_plugins.learning.registry import methods_of
             from pipeline_core.plugins import get_plugins
             from pipeline_core.recipe import load_recipe
 
@@ -108,7 +109,8 @@ class RecipeSetup:
                 "variant": loaded.recipe.variant, "executor": stages["phase_executor"][1],
                 "guard": loaded.guard_params, "robot": loaded.backend_params["robot"],
                 "ft_sensor": loaded.backend_params["ft_sensor"], "laser": loaded.backend_params["line_scanner"],
-                "model": load_predictor(model_file), "model_file": str(model_file.relative_to(RECIPES.parent))}
+                "model": load_predictor(model_file, methods_of(get_plugins())),
+                "model_file": str(model_file.relative_to(RECIPES.parent))}
         return self._cache[side]
 
 

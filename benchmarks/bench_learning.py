@@ -31,9 +31,13 @@ def collect(quick: bool = False) -> list[Figure]:
     from earphone_plugins.learning.contact_model import DEFAULT_POSES, generate
     from earphone_plugins.learning.dataset import Dataset
     from earphone_plugins.learning.methods import predictor, train
+    from earphone_plugins.learning.registry import methods_of
     from earphone_plugins.learning.regressors import GprParams, fit_gpr
     from earphone_plugins.learning.table3 import model_datasets
+    from pipeline_core.plugins import get_plugins
     from pipeline_core.variant import Variant
+
+    methods = methods_of(get_plugins())
 
     v = Variant()
     d = generate(v, DEFAULT_POSES[0], n_points=45, spacing_deg=8.0, seed=1)
@@ -70,7 +74,7 @@ def collect(quick: bool = False) -> list[Figure]:
     t_sk = _median_s(sk_members, max(50, n // 10)) * 1e6
     figs.append(Figure(AREA, f"adaboost_gpr predict 1 sample (closed form, T={T})", t_closed, "µs",
                        "sklearn member by member", t_sk, target="<= 25 µs"))
-    cg = predictor(train("contact_gpr", Dataset(W, th)))
+    cg = predictor(train(methods["contact_gpr"], Dataset(W, th)), methods["contact_gpr"])
     t_cg = _median_s(lambda: cg.predict(q), n) * 1e6
     figs.append(Figure(AREA, "contact_gpr predict 1 sample", t_cg, "µs", "adaboost_gpr closed form", t_closed))
 
@@ -85,7 +89,7 @@ def collect(quick: bool = False) -> list[Figure]:
     with tempfile.TemporaryDirectory() as tmp:
         for s in seeds:
             data = model_datasets(v, s, f"{tmp}/{s}")
-            ev = evaluate(data.train, data.tests, list(acc))
+            ev = evaluate(data.train, data.tests, list(acc), methods=methods)
             for m in acc:
                 acc[m].append(ev.methods[m]["rmse_deg"])
                 acc_trim[m].append(ev.methods[m]["rmse_trimmed_deg"])

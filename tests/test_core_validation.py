@@ -92,6 +92,8 @@ def test_validate_returns_the_model_or_raises_exit_2_with_every_issue():
 
 
 def test_the_learning_options_use_it():
+    from learning_helpers import method
+
     from earphone_plugins.learning.cellrun import teach_params
     from earphone_plugins.learning.methods import parse_params
 
@@ -100,7 +102,7 @@ def test_the_learning_options_use_it():
         teach_params({"probe.tilt_dg": 2})  # a dotted key goes into its block (the shared probe block)
     with pytest.raises(UserInputError, match=r"--param gpr: n_restart: unknown key 'n_restart'; did you mean "
                                              r"'n_restarts'\?"):
-        parse_params("gpr", {"n_restart": 2}, "--param gpr")
+        parse_params(method("gpr"), {"n_restart": 2}, "--param gpr")
 
 
 class Renamed(BaseModel):

@@ -12,6 +12,7 @@ import pytest
 from hostile_helpers import ROOT, assert_refused, baseline_mb, run_limited
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from learning_helpers import installed
 
 from pipeline_core.errors import UserInputError
 
@@ -86,7 +87,7 @@ def test_gp_training_refuses_or_subsamples_past_max_rows(tmp_path):
     assert r.returncode == 0, r.stderr
     from earphone_plugins.learning.methods import load_predictor
 
-    pred = load_predictor(out, "gpr")
+    pred = load_predictor(out, installed()["gpr"])
     assert pred.meta["info"]["subsampled"] == {"rows": 400, "kept": 100, "seed": 0}
     assert len(pred.a["X"]) == 100
 
@@ -100,7 +101,7 @@ def test_prediction_is_batched_and_equal(monkeypatch):
     rng = np.random.default_rng(1)
     Q = ds.wrench[rng.integers(0, len(ds), 500)] * rng.uniform(0.9, 1.1, (500, 6))
     for name in ("svr", "gpr", "adaboost_gpr", "contact_gpr"):
-        pred = predictor(fit(name, ds))
+        pred = predictor(fit(installed()[name], ds), installed()[name])
         whole = pred.predict(Q)
         monkeypatch.setenv("EARPHONE_CELL_LIMIT_PREDICT_BATCH_BYTES", "20000")  # a few rows per batch
         batched = pred.predict(Q)
@@ -148,7 +149,7 @@ def test_npz_declaring_a_huge_array_is_refused_from_its_header(tmp_path):
     from earphone_plugins.learning.methods import load_predictor
 
     with pytest.raises(UserInputError, match="limit model_array_bytes"):
-        load_predictor(model, "gpr")
+        load_predictor(model, installed()["gpr"])
 
 
 def test_npz_torn_or_oddly_named_members_are_refused(tmp_path, monkeypatch):
@@ -168,10 +169,10 @@ def test_npz_torn_or_oddly_named_members_are_refused(tmp_path, monkeypatch):
         f = tmp_path / f"{name}.npz"
         f.write_bytes(npz_bytes(members))
         with pytest.raises(UserInputError, match=msgs[name]):
-            load_predictor(f, "gpr")
+            load_predictor(f, installed()["gpr"])
     monkeypatch.setenv("EARPHONE_CELL_LIMIT_MODEL_MEMBERS", "1")
     with pytest.raises(UserInputError, match="limit model_members = 1"):
-        load_predictor(ROOT / "recipes" / "models" / "table3_gpr.npz", "gpr")
+        load_predictor(ROOT / "recipes" / "models" / "table3_gpr.npz", installed()["gpr"])
 
 
 # ------------------------------------------------------------------ property: the CSV reader never crashes
@@ -205,4 +206,4 @@ def test_npz_with_shapes_that_do_not_fit_is_refused(tmp_path):
     f = tmp_path / "forged.npz"
     save_model(f, "gpr", arrays, {k: v for k, v in meta.items() if k not in ("format", "schema_version", "method")})
     with pytest.raises(UserInputError, match=r"L has shape \(10, 10\), expected \(45, 45\)"):
-        load_predictor(f, "gpr")
+        load_predictor(f, installed()["gpr"])

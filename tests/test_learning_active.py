@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from learning_helpers import installed
 
 from earphone_plugins.learning.active import point_contact_screen, select
 from earphone_plugins.learning.contact_model import DEFAULT_POSES, generate
@@ -93,7 +94,7 @@ def test_select_never_reads_the_label_of_a_candidate(pool):
         asked.append(i)
         return float(g["theta_deg"][i])
 
-    chosen = select(g["wrench"], 10, seed=1, criterion="std", method="gpr", label=label)
+    chosen = select(g["wrench"], 10, seed=1, criterion="std", method="gpr", label=label, methods=installed())
     assert asked == chosen  # a label is read only once its row is chosen, in that order
 
 
@@ -118,7 +119,7 @@ def _press(phi, k, pose=DEFAULT_POSES[0]):
 def test_active_plan_spreads_then_follows_the_std_and_drops_outliers():
     from earphone_plugins.learning.active_teach import MIN_CHECK, ActivePlan
 
-    plan = ActivePlan(8.0, 0.0, method="gpr", seed=0)
+    plan = ActivePlan(8.0, 0.0, method=installed()["gpr"], seed=0)
     assert plan.next_phi() == plan.next_phi() == 0.0  # asking does not advance
     pressed = []
     for k in range(15):

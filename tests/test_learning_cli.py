@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from learning_helpers import method
 
 from earphone_plugins.learning.contact_model import DEFAULT_POSES, generate
 from earphone_plugins.learning.dataset import write_dataset
@@ -42,7 +43,7 @@ def test_train_writes_a_model_the_stage_loads(tmp_path, data):
     r = run("train", "--data", data["train"], "--method", "adaboost_gpr", "--out", out,
             "--param", "n_members=4", "--param", "threshold_deg=1.5")
     assert r.exit_code == 0, r.output
-    pred = load_predictor(out, "adaboost_gpr")
+    pred = load_predictor(out, method("adaboost_gpr"))
     assert pred.n_members <= 4 and pred.meta["params"]["threshold_deg"] == 1.5
     assert pred.meta["data"]["n"] == 45 and len(pred.meta["data"]["sha256"]) == 64
     theta, std = pred.predict(np.zeros((1, 6)) + 1e-3)

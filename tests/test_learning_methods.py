@@ -9,12 +9,13 @@ import zipfile
 
 import numpy as np
 import pytest
+from learning_helpers import method
 
 from earphone_plugins.learning.angles import err_deg, wrap180
 from earphone_plugins.learning.contact_gpr import ContactGprParams, contact_point, fit_contact_gpr
 from earphone_plugins.learning.contact_model import DEFAULT_POSES, PoseSpec, generate
 from earphone_plugins.learning.dataset import Dataset, write_dataset
-from earphone_plugins.learning.methods import load_predictor, method, predictor, save, train
+from earphone_plugins.learning.methods import load_predictor, predictor, save, train
 from earphone_plugins.learning.modelio import MODEL_SCHEMA_VERSION
 from pipeline_core.engine import Engine
 from pipeline_core.errors import UserInputError
@@ -34,7 +35,7 @@ def _ds(pose=CLEAN, n=45, spacing=8.0, seed=0, start=0.0):
 @pytest.fixture(scope="module")
 def fitted_all():
     ds, _ = _ds()
-    return ds, {m: train(m, ds) for m in METHODS}
+    return ds, {m: train(method(m), ds) for m in METHODS}
 
 
 @pytest.mark.parametrize("name", list(METHODS))
@@ -43,7 +44,7 @@ def test_angles_straddling_zero(name):
     ds, _ = _ds(n=31, spacing=2.0, start=150.0)  # θ' = 180 - φ, so 330 .. 30 through 0
     assert ds.theta_deg.min() < 5 and ds.theta_deg.max() > 355, "the set must straddle 0°"
     test, _ = _ds(n=15, spacing=4.0, start=151.0, seed=1)
-    theta, _ = predictor(train(name, ds)).predict(test.wrench)
+    theta, _ = predictor(train(method(name), ds), method(name)).predict(test.wrench)
     e = err_deg(theta, test.theta_deg)
     assert np.sqrt(np.mean(e**2)) < 8.0, (name, e.round(1))
     assert np.all((theta >= 0) & (theta < 360))
@@ -66,9 +67,9 @@ def test_model_file_roundtrip(tmp_path, fitted_all, name):
     ds, fitted = fitted_all
     path = tmp_path / f"{name}.npz"
     save(fitted[name], path, method(name).params(), ds)
-    loaded = load_predictor(path, name)
+    loaded = load_predictor(path, method(name))
     q = ds.wrench[::5] * 1.01
-    a, sa = predictor(fitted[name]).predict(q)
+    a, sa = predictor(fitted[name], method(name)).predict(q)
     b, sb = loaded.predict(q)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(np.isnan(sa), np.isnan(sb))
@@ -85,7 +86,7 @@ def test_loading_another_method_or_schema_fails_clearly(tmp_path, fitted_all):
     path = tmp_path / "gpr.npz"
     save(fitted["gpr"], path, method("gpr").params(), ds)
     with pytest.raises(UserInputError) as ei:
-        load_predictor(path, "adaboost_gpr")
+        load_predictor(path, method("adaboost_gpr"))
     assert ei.value.issues[0].field == "method" and "'gpr'" in str(ei.value) and str(path) in str(ei.value)
     # rewrite the meta with another schema version
     with np.load(path) as z:
@@ -97,21 +98,21 @@ def test_loading_another_method_or_schema_fails_clearly(tmp_path, fitted_all):
     old = tmp_path / "future.npz"
     old.write_bytes(buf.getvalue())
     with pytest.raises(UserInputError) as ei:
-        load_predictor(old, "gpr")
+        load_predictor(old, method("gpr"))
     assert ei.value.issues[0].field == "schema_version" and "retrain" in str(ei.value)
     junk = tmp_path / "junk.npz"
     junk.write_text("not a zip")
     with pytest.raises(UserInputError, match="not a model file"):
-        load_predictor(junk, "gpr")
+        load_predictor(junk, method("gpr"))
     with pytest.raises(UserInputError, match="not found"):
-        load_predictor(tmp_path / "missing.npz", "gpr")
+        load_predictor(tmp_path / "missing.npz", method("gpr"))
 
 
 def test_pickled_object_array_is_refused(tmp_path):
     path = tmp_path / "evil.npz"
     np.savez(path, meta=np.array([{"format": "x"}], dtype=object))
     with pytest.raises(UserInputError, match="not a model file"):
-        load_predictor(path, "gpr")
+        load_predictor(path, method("gpr"))
 
 
 def test_stage_publishes_theta_model_in_an_engine_run(tmp_path, fitted_all):
@@ -135,12 +136,12 @@ def test_stage_publishes_theta_model_in_an_engine_run(tmp_path, fitted_all):
 
 def test_gpr_std_grows_away_from_the_data(fitted_all):
     ds, fitted = fitted_all
-    pred = predictor(fitted["gpr"])
+    pred = predictor(fitted["gpr"], method("gpr"))
     _, near = pred.predict(ds.wrench[:5])
     far = ds.wrench[:5] + 6 * ds.wrench.std(0)
     _, away = pred.predict(far)
     assert np.all(np.isfinite(near)) and np.all(away > 3 * near)
-    _, svr_std = predictor(fitted["svr"]).predict(ds.wrench[:3])
+    _, svr_std = predictor(fitted["svr"], method("svr")).predict(ds.wrench[:3])
     assert np.all(np.isnan(svr_std))
 
 
@@ -164,7 +165,7 @@ def test_contact_gpr_rejects_training_outliers_and_beats_adaboost_with_them():
     assert abs(wrap180(fitted.info["offset_deg"] - 180.0)) < 2.0
     errs = {}
     for name in ("adaboost_gpr", "contact_gpr"):
-        pred = predictor(train(name, ds))
+        pred = predictor(train(method(name), ds), method(name))
         errs[name] = [np.sqrt(np.mean(err_deg(pred.predict(t.wrench)[0], t.theta_deg) ** 2))
                       for t in (_ds(pose=DEFAULT_POSES[k].model_copy(update={"p_line": 0.0, "p_interference": 0.0}),
                                     n=24, spacing=15.0, seed=20 + k)[0] for k in (0, 1, 2))]

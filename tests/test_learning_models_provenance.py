@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from learning_helpers import installed, method
 
 from earphone_plugins.learning.angles import err_deg
 from earphone_plugins.learning.cli import evaluate_cmd, train_cmd
@@ -28,7 +29,6 @@ from earphone_plugins.learning.methods import (
     CALIBRATION_QUANTILE,
     calibrate_std,
     load_predictor,
-    method,
     parse_params,
     predictor,
     train,
@@ -105,9 +105,10 @@ def test_phase2_models_are_taught_with_the_probes_of_phase_ii(side):
     assert all(r["scanner_calibration_error"] == [0.0] * 6 for r in robot)
     assert all(f["n"] == 2 * f["sidecar"]["phase2"]["n_points"] for f in files)  # two tilts per point
     ds = load_datasets([model.parent / f["path"] for f in files])
-    params = parse_params(meta["method"], meta["params"])
-    rebuilt = predictor(train(meta["method"], ds, params))
-    shipped = load_predictor(model, "gpr")
+    m = method(meta["method"])
+    params = parse_params(m, meta["params"])
+    rebuilt = predictor(train(m, ds, params), m)
+    shipped = load_predictor(model, method("gpr"))
     th_s, sd_s = shipped.predict(ds.wrench)
     th_r, sd_r = rebuilt.predict(ds.wrench)
     assert float(np.max(err_deg(th_s, th_r))) < 0.05
@@ -120,11 +121,12 @@ def test_retraining_from_shipped_csv_reproduces_the_model(side):
     model = MODELS / f"{side}_contact_gpr.npz"
     meta, _ = load_model(model)
     ds = load_datasets([model.parent / f["path"] for f in meta["data"]["files"]])
-    params = parse_params(meta["method"], meta["params"])
-    fitted = train(meta["method"], ds, params)
-    cal = calibrate_std(meta["method"], ds, params, fitted)
+    m = method(meta["method"])
+    params = parse_params(m, meta["params"])
+    fitted = train(m, ds, params)
+    cal = calibrate_std(m, ds, params, fitted)
     assert cal["std_scale"] == pytest.approx(meta["std_calibration"]["std_scale"], rel=1e-6)
-    shipped, rebuilt = load_predictor(model, "contact_gpr"), predictor(fitted)
+    shipped, rebuilt = load_predictor(model, method("contact_gpr")), predictor(fitted, m)
     held = sorted((MODELS / "heldout").glob(f"{side}_*.csv"))
     W = np.vstack([ds.wrench, *(load_dataset(h).wrench for h in held)])
     th_s, sd_s = shipped.predict(W)
@@ -140,7 +142,7 @@ def test_recipes_name_their_sides_model_and_it_loads(side):
     (stage,) = [s for s in loaded.recipe.stages if s.kind == "regressor"]
     path = (loaded.recipe_dir / stage.params["model"]).resolve()
     assert path == (MODELS / f"{side}_phase2_gpr.npz").resolve()
-    pred = load_predictor(path, stage.plugin)
+    pred = load_predictor(path, method(stage.plugin))
     # phase II of the recipe probes as the model was taught (teach --teach protocol=phase2 with that mode)
     (executor,) = [prm for ref, prm in zip(loaded.recipe.stages, loaded.stage_params) if ref.kind == "phase_executor"]
     assert executor.probe.mode == "learned" and executor.probe.fallback == "wobble"
@@ -202,7 +204,7 @@ def test_evaluate_scores_model_files_with_over_confidence(tmp_path):
     r = CliRunner().invoke(evaluate_cmd, ["--model", f"new={model}", "--test", str(test), "--json", str(out)])
     assert r.exit_code == 0, r.output
     row = json.loads(out.read_text())["methods"]["new"]
-    theta, std = load_predictor(model).predict(load_dataset(test).wrench)
+    theta, std = load_predictor(model, installed()).predict(load_dataset(test).wrench)
     e = err_deg(theta, load_dataset(test).theta_deg)
     assert row["rmse_deg"][0] == pytest.approx(float(np.sqrt(np.mean(e**2))))
     assert row["overconfident_frac"][0] == pytest.approx(float(np.mean(e > 2 * std)))
@@ -215,30 +217,31 @@ def test_method_without_std_has_no_over_confidence():
     ds = load_dataset(MODELS / "taught" / "right_pose0_rho0.6.csv")
     from earphone_plugins.learning.evaluate import evaluate
 
-    ev = evaluate(ds, [ds], ["svr"], {"svr": method("svr").params()})
+    ev = evaluate(ds, [ds], ["svr"], {"svr": method("svr").params()}, methods=installed())
     assert np.isnan(ev.methods["svr"]["overconfident_frac"][0])
 
 
 def test_std_calibration_widens_the_std_to_hold_on_left_out_files():
     files = [load_dataset(f) for f in sorted((MODELS / "taught").glob("left_pose*_rho0.[39].csv"))]
     ds = load_datasets([f.path for f in files])
-    p = method("contact_gpr").params(z_min_mm=40.0, z_max_mm=80.0)
-    raw = train("contact_gpr", ds, p)
-    fitted = train("contact_gpr", ds, p)
-    cal = calibrate_std("contact_gpr", ds, p, fitted)
+    cg = method("contact_gpr")
+    p = cg.params(z_min_mm=40.0, z_max_mm=80.0)
+    raw = train(cg, ds, p)
+    fitted = train(cg, ds, p)
+    cal = calibrate_std(cg, ds, p, fitted)
     scale = cal["std_scale"]
     assert scale >= 1.0 and cal["n_files"] == len(files)
     W = np.vstack([f.wrench for f in files])
-    th0, sd0 = predictor(raw).predict(W)
-    th1, sd1 = predictor(fitted).predict(W)
+    th0, sd0 = predictor(raw, cg).predict(W)
+    th1, sd1 = predictor(fitted, cg).predict(W)
     np.testing.assert_array_equal(th0, th1)
     np.testing.assert_allclose(sd1, np.minimum(sd0 * scale, 180.0))
     # on each left-out file, with the calibrated scale, at most 1 - quantile of the errors exceed 2·std
     z = []
     for i, held in enumerate(files):
         rest = load_datasets([f.path for j, f in enumerate(files) if j != i])
-        th, sd = predictor(train("contact_gpr", rest, p)).predict(held.wrench)
+        th, sd = predictor(train(cg, rest, p), cg).predict(held.wrench)
         z.append(err_deg(th, held.theta_deg) / (2 * sd * scale))
     assert float(np.mean(np.concatenate(z) > 1.0 + 1e-9)) <= 1 - CALIBRATION_QUANTILE + 1e-9
     with pytest.raises(UserInputError, match="at least two"):
-        calibrate_std("contact_gpr", files[0], p, train("contact_gpr", files[0], p))
+        calibrate_std(cg, files[0], p, train(cg, files[0], p))

@@ -11,6 +11,7 @@ import types
 import numpy as np
 import pytest
 from cellio_helpers import FakeUr, make_fake_ur
+from learning_helpers import method
 from rich.console import Console
 from scipy.spatial.transform import Rotation
 
@@ -151,7 +152,7 @@ def test_active_teaching_with_an_operator_chooses_the_points_and_redo_presses_ag
     from earphone_plugins.learning.active_teach import ActivePlan
 
     state, robot, scene, guard = rig
-    plan = ActivePlan(90.0, 0.0, method="gpr", seed=3, n_start=3)
+    plan = ActivePlan(90.0, 0.0, method=method("gpr"), seed=3, n_start=3)
     keys = ScriptedKeys([(0.4, "r"),    # the plan's first point
                          (0.3, "x"),    # redo it
                          (0.4, "r"),    # the same point again
@@ -172,7 +173,7 @@ def test_an_operator_skip_gives_the_point_up_in_the_active_plan(rig):
     from earphone_plugins.learning.active_teach import ActivePlan
 
     state, robot, scene, guard = rig
-    plan = ActivePlan(90.0, 0.0, method="gpr", seed=3, n_start=3)
+    plan = ActivePlan(90.0, 0.0, method=method("gpr"), seed=3, n_start=3)
     r = operator_teach(guard, scene, T_BASE_H, P, OP, ScriptedKeys([(0.4, "r"), (0.2, "s"), (0.4, "r"), (0.4, "q")]),
                        plan=plan)
     skipped_phi = r.skipped[0]["phi_deg"]

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from learning_helpers import installed, method
 from pydantic import BaseModel, ConfigDict
 
+from earphone_plugins.learning.contract import Fitted
 from earphone_plugins.learning.dataset import load_dataset
 from earphone_plugins.learning.methods import load_predictor, predictor, save, train
-from earphone_plugins.learning.contract import Fitted
 from earphone_plugins.learning.registry import methods_of
 from pipeline_core import hookimpl
 from pipeline_core.engine import Engine
@@ -73,7 +74,7 @@ class ToyPlugin:
 
 def test_builtins_and_the_example_register_through_the_hook():
     plugins = load_plugins()
-    methods = methods_of(plugins.pm)
+    methods = methods_of(plugins)
     assert list(methods)[:4] == BUILTIN  # the learning plugin's hookimpl is tryfirst
     assert "knn_theta" in methods and "earphone-cell-knn 0.1.0" in methods["knn_theta"].provider
     assert all(methods[n].provider == "learning (earphone-cell 0.1.0)" for n in BUILTIN)
@@ -84,7 +85,7 @@ def test_builtins_and_the_example_register_through_the_hook():
 
 def test_a_plugin_method_gets_a_stage_that_fits_or_loads(tmp_path):
     plugins = load_plugins(extra=[("toy", ToyPlugin())])
-    m = methods_of(plugins.pm)["toy_mean"]
+    m = methods_of(plugins)["toy_mean"]
     assert m.provider == "toy (toy-dist 9.9)"
     assert plugins.registry.stage("regressor", "toy_mean").provider == "toy (toy-dist 9.9)"
     ds = load_dataset(TAUGHT[0])
@@ -142,12 +143,12 @@ def test_train_unknown_method_exit_2_with_did_you_mean(tmp_path):
 
 def test_model_file_of_an_uninstalled_method_names_the_installed_ones(tmp_path):
     ds = load_dataset(TAUGHT[0])
-    fitted = train("gpr", ds)
+    fitted = train(method("gpr"), ds)
     fitted.method = "quantum_gpr"  # as if written by a plugin that is not installed here
     path = tmp_path / "q.npz"
     save(fitted, path, MeanParams(), ds)
     with pytest.raises(UserInputError) as ei:
-        load_predictor(path)
+        load_predictor(path, installed())
     issue = ei.value.issues[0]
     assert issue.path == str(path) and issue.field == "method"
     assert "unknown theta method 'quantum_gpr'" in issue.message and "knn_theta" in issue.message
@@ -158,7 +159,7 @@ def test_knn_trains_and_takes_part_in_evaluate(tmp_path):
     r = cli("train", *[a for f in TAUGHT for a in ("--data", f)], "--method", "knn_theta", "--param", "k=3",
             "--out", model)
     assert r.returncode == 0, r.stderr
-    pred = load_predictor(model, "knn_theta")
+    pred = load_predictor(model, method("knn_theta"))
     assert pred.method == "knn_theta" and pred.meta["data"]["n"] == 216 and pred.meta["params"] == {"k": 3}
     js = tmp_path / "scores.json"
     r = cli("evaluate", "--train", TAUGHT[0], "--test", HELDOUT, "--methods", "knn_theta,gpr",
@@ -172,7 +173,8 @@ def test_knn_trains_and_takes_part_in_evaluate(tmp_path):
     held = load_dataset(HELDOUT)
     from earphone_plugins.learning.dataset import load_datasets
 
-    again = predictor(train("knn_theta", load_datasets(TAUGHT))).predict(held.wrench)[0]
+    knn = method("knn_theta")
+    again = predictor(train(knn, load_datasets(TAUGHT)), knn).predict(held.wrench)[0]
     np.testing.assert_allclose(pred.predict(held.wrench)[0], again)
 
 

@@ -1,4 +1,4 @@
-"""Plugin ``learning``: the admittance gain learned from taught contacts (issue 5).
+"""Plugin ``learning``: the admittance gain (the corrective angle θ) learned from taught contacts.
 
 Adds the hook ``pipeline_register_theta_methods`` (:mod:`.hookspecs`) and registers its own methods
 ``svr``, ``gpr``, ``adaboost_gpr``, ``contact_gpr`` through it, as any plugin does; every registered
@@ -24,11 +24,11 @@ def pipeline_addhooks(pluginmanager):
 
 @hookimpl(tryfirst=True)  # the built-in methods come first in listings
 def pipeline_register_theta_methods(register):
+    from .method_variants import register_variants
     from .methods import register_builtin_methods
-    from .variants import register_variants
 
     register_builtin_methods(register)
-    register_variants(register)  # issue 17: Algorithm 1's two readings, CV-tuned baselines
+    register_variants(register)  # Algorithm 1's two readings, CV-tuned baselines
 
 
 @hookimpl

@@ -1,4 +1,4 @@
-"""Active teaching (issue 17): which contacts to teach, when each taught point costs an operator's time.
+"""Active teaching: which contacts to teach, when each taught point costs an operator's time.
 
 Pool-based selection (``pipeline select``) picks K rows of recorded contacts; ``pipeline teach --active``
 picks each next contact point on the cell the same way. Only the wrenches of the candidates and the
@@ -30,10 +30,15 @@ A taught outlier costs an operator's time and, for the wrench-space GPs, accurac
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .gp import matern32, pairwise_dist
+
+if TYPE_CHECKING:
+    from .contract import Method
+    from .registry import Methods
 
 CRITERIA = ("variance", "std", "random")
 #: rows chosen before the surrogate's length scale is learned from their labels
@@ -93,7 +98,7 @@ def variance_scores(X: np.ndarray, chosen: list[int], length: float) -> np.ndarr
     return score if n else score
 
 
-def std_scores(W: np.ndarray, theta_deg: np.ndarray, chosen: list[int], method: str) -> np.ndarray:
+def std_scores(W: np.ndarray, theta_deg: np.ndarray, chosen: list[int], method: Method, fallback: Method) -> np.ndarray:
     from pipeline_core.errors import UserInputError
 
     from .dataset import Dataset
@@ -101,28 +106,32 @@ def std_scores(W: np.ndarray, theta_deg: np.ndarray, chosen: list[int], method: 
 
     ds = Dataset(W[chosen], theta_deg[chosen])
     try:
-        _, std = predictor(train(method, ds)).predict(W)
+        _, std = predictor(train(method, ds), method).predict(W)
     except UserInputError:  # too few rows for the method yet (e.g. contact_gpr's outlier rule)
         std = np.full(len(W), np.nan)
     std = np.asarray(std, float)
     if not np.all(np.isfinite(std)):
-        _, std = predictor(train("gpr", ds)).predict(W)
+        _, std = predictor(train(fallback, ds), fallback).predict(W)
     std = np.asarray(std, float).copy()
     std[chosen] = -np.inf
     return std
 
 
 def select(W: np.ndarray, k: int, *, seed: int = 0, criterion: str = "variance", method: str = "gpr",
-           label: Callable[[int], float] | np.ndarray | None = None, screen: bool = True) -> list[int]:
+           label: Callable[[int], float] | np.ndarray | None = None, screen: bool = True,
+           methods: Methods | None = None) -> list[int]:
     """Indices of the K rows of the pool ``W`` (n, 6) to teach, in the order chosen. ``label(i)`` (or an
     array) gives θ' of a row once it is chosen (only ``std`` and the learned length scale ask for it).
-    ``screen``: leave out the rows the point-contact screen flags (``random`` draws from the rest too)."""
+    ``screen``: leave out the rows the point-contact screen flags (``random`` draws from the rest too).
+    ``std`` asks ``method`` (``gpr`` where it gives no std), found among ``methods``, the installed ones."""
     W = np.asarray(W, float)
     n = len(W)
     if not 1 <= k <= n:
         raise ValueError(f"k must be in 1..{n} (the pool's rows), got {k}")
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {', '.join(CRITERIA)}, got {criterion!r}")
+    if criterion == "std" and methods is None:
+        raise ValueError("criterion std needs the installed methods (methods=)")
     rng = np.random.default_rng(seed)
     ok = point_contact_screen(W)[0] if screen and n >= 8 else np.ones(n, bool)
     if ok.sum() < k:  # too few point contacts: the flagged rows come last
@@ -142,7 +151,8 @@ def select(W: np.ndarray, k: int, *, seed: int = 0, criterion: str = "variance",
     while len(chosen) < k:
         have_labels = np.all(np.isfinite(known[chosen]))
         if criterion == "std" and len(chosen) >= 3 and have_labels:
-            score = std_scores(W, known, chosen, method)
+            assert methods is not None
+            score = std_scores(W, known, chosen, methods.require(method, "--method"), methods.require("gpr", "gpr"))
         else:
             if have_labels and len(chosen) >= MIN_FIT_ROWS:
                 length = _length_from_fit(X, known, chosen) or length

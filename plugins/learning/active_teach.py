@@ -1,5 +1,5 @@
 """``pipeline teach --active``: the next contact point to teach on the cell is the one where the current
-model is least certain (issue 17).
+model is least certain.
 
 Candidates are the points φ = start + j·spacing (j = 0 .. 360/spacing - 1). The first ``n_start`` are
 spread evenly over the circle. After that, a candidate's wrench is not known before it is pressed, so
@@ -22,19 +22,28 @@ contact plane unreliably from a few points and flags good contacts.)
 from __future__ import annotations
 
 import contextlib
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .contract import Method
 
 #: accepted points before the check judges a new press (its median and MAD need a population)
 MIN_CHECK = 10
 
 
 class ActivePlan:
-    def __init__(self, spacing_deg: float, start_deg: float = 0.0, *, method: str = "contact_gpr", seed: int = 0,
-                 n_start: int = 3, check: bool = True):
+    """The points of one active teaching session: ``method`` is the model taught (``contact_gpr`` by
+    ``teach --active``), ``fallback`` the one whose std stands in where it gives none (``gpr``; default
+    ``method`` itself)."""
+
+    def __init__(self, spacing_deg: float, start_deg: float = 0.0, *, method: Method, fallback: Method | None = None,
+                 seed: int = 0, n_start: int = 3, check: bool = True):
         n = max(int(round(360.0 / spacing_deg)), 1)
         self.candidates = (start_deg + np.arange(n) * spacing_deg) % 360.0
         self.method, self.n_start, self.check = method, n_start, check
+        self.fallback = fallback or method
         self.rng = np.random.default_rng(seed)
         self.phi: list[float] = []
         self.W: list[np.ndarray] = []
@@ -95,9 +104,9 @@ class ActivePlan:
         ds = Dataset(np.asarray(self.W, float), np.asarray(self.theta, float))
         std = np.full(len(W_est), np.nan)
         with contextlib.suppress(UserInputError):  # too few points for the method yet: gpr's std below
-            std = np.asarray(predictor(train(self.method, ds)).predict(W_est)[1], float)
+            std = np.asarray(predictor(train(self.method, ds), self.method).predict(W_est)[1], float)
         if not np.all(np.isfinite(std)):
-            std = np.asarray(predictor(train("gpr", ds)).predict(W_est)[1], float)
+            std = np.asarray(predictor(train(self.fallback, ds), self.fallback).predict(W_est)[1], float)
         return std
 
     # ----------------------------------------------------------------- recording
@@ -175,5 +184,5 @@ class ActivePlan:
 
     def info(self) -> dict:
         return {"rule": "largest predictive std of the model at the wrench interpolated along φ; contact_gpr "
-                        "residual check with one re-teach", "method": self.method, "n_start": self.n_start,
+                        "residual check with one re-teach", "method": self.method.name, "n_start": self.n_start,
                 "order_phi_deg": self.phi, "rejected": self.rejected, "scores": self.scores}

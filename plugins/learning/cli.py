@@ -34,18 +34,27 @@ def _parse_kv(items: tuple[str, ...], where: str) -> dict:
     return out
 
 
-def _method_params(methods: list[str], items: tuple[str, ...]) -> dict:
-    """``--param METHOD.key=value`` -> {method: params model}."""
+def command_methods():
+    """The θ methods of this command's plugins (the ones ``pipeline`` loaded)."""
+    from pipeline_core.plugins import get_plugins
+
+    from .registry import methods_of
+
+    return methods_of(get_plugins())
+
+
+def _method_params(methods, names: list[str], items: tuple[str, ...]) -> dict:
+    """``--param METHOD.key=value`` -> {method: params model}, for the methods ``names``."""
     from .methods import parse_params
 
-    raw: dict[str, dict] = {m: {} for m in methods}
+    raw: dict[str, dict] = {m: {} for m in names}
     for key, value in _parse_kv(items, "--param").items():
         m, sep, k = key.partition(".")
         if not sep or m not in raw:
             raise UserInputError([Issue("--param", None, None, key, f"expected METHOD.key=value with METHOD one of "
-                                                                    f"{', '.join(methods)}")])
+                                                                    f"{', '.join(names)}")])
         raw[m][k] = value
-    return {m: parse_params(m, v, f"--param {m}") for m, v in raw.items()}
+    return {m: parse_params(methods[m], v, f"--param {m}") for m, v in raw.items()}
 
 
 # --------------------------------------------------------------------------- train
@@ -66,9 +75,9 @@ def train_cmd(data: tuple[str, ...], method_name: str, out: str, params: tuple[s
     model, and sha256 go into its metadata)."""
     from .dataset import load_datasets
     from .methods import calibrate_std as calibrate
-    from .methods import method, parse_params, save, train
+    from .methods import parse_params, save, train
 
-    m = method(method_name)
+    m = command_methods().require(method_name, "--method")
     p = parse_params(m, _parse_kv(params, "--param"))
     if not out.endswith(".npz"):
         raise UserInputError([Issue("--out", None, None, "out", f"model files are .npz, got {out!r}")])
@@ -104,26 +113,26 @@ def evaluate_cmd(train_paths, models, tests, methods, params, json_out, plots) -
     errors, degrees; over-confidence: the share of points whose error exceeds twice the predicted std)."""
     from .dataset import load_dataset, load_datasets
     from .evaluate import Evaluation, evaluate, evaluate_models, render_table, write_json, write_plots
-    from .methods import load_predictor, method
-    from .registry import installed_methods
+    from .methods import load_predictor
 
     if not train_paths and not models:
         raise UserInputError([Issue("evaluate", None, None, "--train/--model", "give training data (--train CSV) "
                                                                                "or model files (--model NPZ)")])
+    installed = command_methods()
     if methods is None:
-        methods = ",".join(installed_methods())
+        methods = ",".join(installed)
     names = [m.strip() for m in methods.split(",") if m.strip()] if train_paths else []
     for n in names:
-        method(n, "--methods")
-    mparams = _method_params(names, params)
+        installed.require(n, "--methods")
+    mparams = _method_params(installed, names, params)
     preds = {}
     for item in models:
         label, sep, path = item.partition("=")
         label, path = (label, path) if sep else (Path(item).stem, item)
-        preds[label] = load_predictor(path)
+        preds[label] = load_predictor(path, installed)
     train_ds = load_datasets(train_paths) if train_paths else None
     test_ds = [load_dataset(t) for t in tests]  # every file validated before any work
-    ev = evaluate(train_ds, test_ds, names, mparams) if train_ds is not None else Evaluation(
+    ev = evaluate(train_ds, test_ds, names, mparams, methods=installed) if train_ds is not None else Evaluation(
         [t.path for t in test_ds], truth=[t.theta_deg for t in test_ds])
     scored = evaluate_models(preds, test_ds)
     ev.methods.update(scored.methods)
@@ -138,7 +147,7 @@ def evaluate_cmd(train_paths, models, tests, methods, params, json_out, plots) -
         write_json(ev, Path(json_out))
         console.print(f"wrote {json_out}", markup=False)
     if plots:
-        for f in write_plots(ev, Path(plots), train_ds):
+        for f in write_plots(ev, Path(plots), train_ds, installed.get("gpr")):
             console.print(f"wrote {f}", markup=False)
 
 
@@ -173,8 +182,7 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pos
     from pipeline_core.recipe import load_recipe
 
     from .evaluate import evaluate, mean_evaluation, render_beside_paper, render_table, write_plots
-    from .methods import method, save
-    from .registry import installed_methods
+    from .methods import save
     from .table3 import (
         TEST,
         TRAIN,
@@ -187,12 +195,14 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pos
     )
 
     loaded = load_recipe(recipe, get_plugins().registry, list(overrides), check_files=False)  # makes the models
-    stages = recipe_methods(loaded)
+    installed = command_methods()
+    stages = recipe_methods(loaded, installed)
     if methods_opt is not None:
-        stages = [(n, method(n, "--methods").name) for n in (x.strip() for x in methods_opt.split(",")) if n]
+        stages = [(n, installed.require(n, "--methods").name) for n in (x.strip() for x in methods_opt.split(","))
+                  if n]
     if not stages:
         raise UserInputError([Issue(recipe, None, None, "stages", "no regressor stage of plugin `learning` "
-                                                                  f"({', '.join(installed_methods())}) in the recipe")])
+                                                                  f"({', '.join(installed)}) in the recipe")])
     out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
     console = _console()
     source_note = "analytic contact model" if source == "model" else "pipeline teach on the recipe's cell"
@@ -209,14 +219,14 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pos
             data = model_datasets(loaded.recipe.variant, seed, folder)
         elif data is None:
             data = cell_datasets(loaded, folder, console, seed=seed, horn_pose=horn_pose, overrides=list(overrides))
-        runs.append((data, evaluate(data.train, data.tests, names)))
+        runs.append((data, evaluate(data.train, data.tests, names, methods=installed)))
     data, ev = runs[0]
     if repeats > 1:
         ev = mean_evaluation([e for _, e in runs])
     render_table(ev, console, title=f"wrapped RMSE (deg), source {source}"
                  + (f", mean of {repeats} seeds" if repeats > 1 else ""))
     render_beside_paper(ev, console, data.poses)
-    result = uncertainty_json([e for _, e in runs], names, data.poses, method(reference, "--reference").name)
+    result = uncertainty_json([e for _, e in runs], names, data.poses, installed.require(reference, "--reference").name)
     if repeats > 1:
         render_uncertainty(result, console, data.poses, f"RMSE (deg) over {repeats} seeds, source {source}")
     result.update({"source": source, "poses": data.poses, "tests": ev.tests, "train": data.train.path,
@@ -224,17 +234,17 @@ def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pos
                    "per_seed": [e.to_json() for _, e in runs]})
     write_atomic(Path(json_out) if json_out else out / "table3.json", json.dumps(result, indent=2) + "\n")
     for key, name in stages:
-        save(runs[0][1].fitted[name], out / f"{key}.npz", method(name).params(), data.train)
+        save(runs[0][1].fitted[name], out / f"{key}.npz", installed[name].params(), data.train)
         ref = next((s for s in loaded.recipe.stages if s.key == key), None)
         if update_models and (ref is None or "model" not in ref.params):
             what = "is no recipe stage" if ref is None else "fits its data: when it runs"
             console.print(f"stage {key} {what}: no model file to update", markup=False)
         elif update_models and ref is not None:
             target = loaded.recipe_dir / ref.params["model"]
-            save(runs[0][1].fitted[name], target, method(name).params(), data.train)
+            save(runs[0][1].fitted[name], target, installed[name].params(), data.train)
             console.print(f"updated {target}", markup=False)
     if plots:
-        for f in write_plots(runs[0][1], out, data.train):
+        for f in write_plots(runs[0][1], out, data.train, installed.get("gpr")):
             console.print(f"wrote {f}", markup=False)
     console.print(f"data, models and table3.json in {out}", markup=False)
 
@@ -271,10 +281,10 @@ def teach_cmd(recipe, out, mode, pose, housing_pose, horn_pose, no_pick, teach_i
     plan = None
     if active:
         from .active_teach import ActivePlan
-        from .methods import method
 
-        plan = ActivePlan(p.spacing_deg, p.start_deg, method=method(active_method, "--active-method").name,
-                          seed=p.seed)
+        installed = command_methods()
+        plan = ActivePlan(p.spacing_deg, p.start_deg, method=installed.require(active_method, "--active-method"),
+                          fallback=installed.get("gpr"), seed=p.seed)
     loaded = load_recipe(recipe, get_plugins().registry, list(overrides), check_files=False)  # makes the models
     with contextlib.ExitStack() as stack:
         n = run_teach(loaded, p, Path(out), stack, mode=mode, pose=pose, housing_pose=housing_pose,

@@ -1,4 +1,4 @@
-"""Commands of issue 17: ``pipeline select`` (pool-based active teaching) and ``pipeline outlier-sweep``
+"""Commands ``pipeline select`` (pool-based active teaching) and ``pipeline outlier-sweep``
 (RMSE against the teaching-outlier rate, plotted). See docs/learning.md."""
 
 from __future__ import annotations
@@ -36,10 +36,11 @@ def select_cmd(pool, k, out, seed, method_name, criterion, no_screen) -> None:
     from pipeline_core.engine import write_atomic
 
     from .active import point_contact_screen, select
+    from .cli import command_methods
     from .dataset import load_dataset, sidecar_path
-    from .methods import method
 
-    m = method(method_name)
+    methods = command_methods()
+    m = methods.require(method_name, "--method")
     ds = load_dataset(pool)  # validated: every problem named by line and column, exit 2
     if k < 1 or k > len(ds):
         raise UserInputError([Issue("--k", None, None, "k", f"{k} rows asked, the pool {pool} has {len(ds)}: "
@@ -48,7 +49,7 @@ def select_cmd(pool, k, out, seed, method_name, criterion, no_screen) -> None:
     if len(rows) != len(ds):  # the reader and this copy disagree: refuse rather than copy the wrong rows
         raise UserInputError([Issue(pool, None, None, "", "rows could not be matched to the validated dataset")])
     order = select(ds.wrench, k, seed=seed, criterion=criterion, method=m.name, label=ds.theta_deg,
-                   screen=not no_screen)
+                   screen=not no_screen, methods=methods)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -97,9 +98,8 @@ def outlier_sweep_cmd(recipe, rates, kinds, methods_opt, repeats, plot_path, jso
     from pipeline_core.plugins import get_plugins
     from pipeline_core.recipe import load_recipe
 
-    from .methods import method
+    from .cli import command_methods
     from .outliers import KINDS, merge, paired, plot, run_sweep, summary
-    from .registry import installed_methods
     from .stats import fmt_ci
 
     try:
@@ -113,15 +113,16 @@ def outlier_sweep_cmd(recipe, rates, kinds, methods_opt, repeats, plot_path, jso
     if bad or not kind_list:
         raise UserInputError([Issue("--kinds", None, None, "kinds", f"unknown kind(s) {', '.join(bad) or kinds!r}; "
                                                                     f"expected {', '.join(KINDS)}")])
-    names = ([method(x.strip(), "--methods").name for x in methods_opt.split(",") if x.strip()]
-             if methods_opt else list(installed_methods()))
+    methods = command_methods()
+    names = ([methods.require(x.strip(), "--methods").name for x in methods_opt.split(",") if x.strip()]
+             if methods_opt else list(methods))
     loaded = load_recipe(recipe, get_plugins().registry, [])
     if from_json:
         result = merge([_read_sweep(f) for f in from_json])
     else:
         result = run_sweep(loaded.recipe.variant, names, rate_list, repeats, loaded.recipe.seed, kind_list,
                            progress=lambda kind, rate, r: click.echo(f"{kind} {rate:g} seed {r + 1}/{repeats}",
-                                                                     err=True))
+                                                                     err=True), methods=methods)
     s = summary(result)
     d = paired(result, reference)
     at = ", ".join(map(str, result["rates"]))

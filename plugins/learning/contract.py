@@ -1,5 +1,6 @@
-"""The contract of a θ regressor method: what a plugin's ``fit`` returns (:class:`Fitted`), what its
-predictor offers (:class:`ThetaPredictor`) and the registered method itself (:class:`Method`).
+"""The contract of a θ regressor method: what a plugin's ``fit`` returns (:class:`Fitted`) and the
+registered method itself (:class:`Method`), whose predictor is the core's
+:class:`~pipeline_core.artifacts.ThetaPredictor` (the ``theta_model`` artifact).
 
 The method registry (:mod:`.registry`), the regressor stages, the built-in methods and an outside
 plugin's methods all import these from here. Light on purpose: numpy and pydantic only.
@@ -9,10 +10,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel
+
+from pipeline_core.artifacts import ThetaPredictor
 
 #: stage parameters every regressor stage has; a method's training parameters may not use these names
 STAGE_KEYS = ("model", "data", "models")
@@ -29,17 +31,6 @@ class Fitted:
     sklearn: object = None
 
 
-@runtime_checkable
-class ThetaPredictor(Protocol):
-    """What a method's ``predictor(arrays, file)`` builds: ``method`` names the method, ``predict`` maps
-    wrenches (m, 6) in N and N·m to θ in degrees [0, 360) and its std in degrees (NaN where the method
-    gives none), each of shape (m,)."""
-
-    method: str
-
-    def predict(self, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-
-
 @dataclass(frozen=True)
 class Method:
     """A registered θ regressor method.
@@ -53,6 +44,6 @@ class Method:
     name: str
     params: type[BaseModel]
     fit: Callable[..., Fitted]
-    predictor: Callable[..., Any]
+    predictor: Callable[..., ThetaPredictor]
     description: str = ""
     provider: str = "?"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,10 @@ from pipeline_core.engine import write_atomic
 from .angles import err_deg
 from .dataset import Dataset
 from .methods import predictor, train
+
+if TYPE_CHECKING:
+    from .contract import Method
+    from .registry import Methods
 
 OUTLIER_RULE = "errors above Q3 + 1.5·IQR of the method's errors on that test set (Tukey's fence) are dropped"
 
@@ -56,14 +61,17 @@ class Evaluation:
         return {"tests": self.tests, "outlier_rule": OUTLIER_RULE, "methods": self.methods}
 
 
-def evaluate(train_ds: Dataset, tests: list[Dataset], methods: list[str], params: dict | None = None) -> Evaluation:
-    """Train each method on ``train_ds`` and score it on every test set."""
+def evaluate(train_ds: Dataset, tests: list[Dataset], names: list[str], params: dict | None = None, *,
+             methods: Methods) -> Evaluation:
+    """Train each method of ``names`` (among ``methods``, the installed ones) on ``train_ds`` and score it on
+    every test set; ``params``: training parameters by method name (its defaults where none)."""
     params = params or {}
     ev = Evaluation([t.path for t in tests], truth=[t.theta_deg for t in tests])
-    for name in methods:
-        fitted = train(name, train_ds, params.get(name))
+    for name in names:
+        m = methods.require(name, "--methods")
+        fitted = train(m, train_ds, params.get(name))
         ev.fitted[name] = fitted
-        score(ev, name, predictor(fitted), tests)
+        score(ev, name, predictor(fitted, m), tests)
     return ev
 
 
@@ -158,10 +166,11 @@ def write_json(ev: Evaluation, path: Path, extra: dict | None = None) -> None:
 # --------------------------------------------------------------------------- plots
 
 
-def write_plots(ev: Evaluation, out_dir: Path, train_ds: Dataset | None = None) -> list[Path]:
+def write_plots(ev: Evaluation, out_dir: Path, train_ds: Dataset | None = None,
+                gpr_method: Method | None = None) -> list[Path]:
     """Fig. 9 (prediction curves, error per point, one column per test set) and Fig. 10
-    (GPR log marginal likelihood over the Matern σ and l; a ``gpr`` is fitted on ``train_ds``
-    for it when the evaluation has none). Returns the files written."""
+    (GPR log marginal likelihood over the Matern σ and l; ``gpr_method`` is fitted on ``train_ds``
+    for it when the evaluation has no ``gpr``). Returns the files written."""
     import io
 
     import matplotlib
@@ -188,7 +197,7 @@ def write_plots(ev: Evaluation, out_dir: Path, train_ds: Dataset | None = None) 
     fig.tight_layout()
     written.append(_save(fig, out_dir / "fig9_predictions.png", io))
     plt.close(fig)
-    gpr = ev.fitted.get("gpr") or (train("gpr", train_ds) if train_ds is not None else None)
+    gpr = ev.fitted.get("gpr") or (train(gpr_method, train_ds) if train_ds is not None and gpr_method else None)
     if gpr is not None:
         fig = _lml_figure(gpr, plt)
         written.append(_save(fig, out_dir / "fig10_log_marginal_likelihood.png", io))

@@ -88,17 +88,6 @@ def fit_sklearn_gp(X: np.ndarray, Y: np.ndarray, *, seed: int, n_restarts: int, 
     return gp
 
 
-def loo_residuals(gp) -> np.ndarray:
-    """Leave-one-out residuals ``y_i - μ_{-i}`` of a fitted GP, in closed form
-    ([K⁻¹y]_i / [K⁻¹]_ii; Rasmussen & Williams eq. 5.12)."""
-    from scipy.linalg import cho_solve
-
-    L = gp.L_
-    Kinv = cho_solve((L, True), np.eye(L.shape[0]))
-    a = gp.alpha_ if gp.alpha_.ndim == 2 else gp.alpha_[:, None]
-    return a / np.diag(Kinv)[:, None]
-
-
 # --------------------------------------------------------------------------- memory bounds
 
 

@@ -1,8 +1,9 @@
 """Training, saving and loading θ models, for every method in the registry (:mod:`.registry`).
 
 The methods themselves are registered through the hook ``pipeline_register_theta_methods``; the
-learning plugin's own four are :func:`register_builtin_methods`. Each function here takes a method
-by name (looked up among the installed methods, "did you mean" on a typo) or as a :class:`Method`.
+learning plugin's own four are :func:`register_builtin_methods`. Each function here takes the
+:class:`Method` itself, as the caller found it in its plugin manager's methods
+(:func:`.registry.methods_of`): a name is looked up there, with a "did you mean" on a typo.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pipeline_core.validation import validate
 from .contract import Fitted, Method
 from .dataset import Dataset
 from .modelio import load_model, save_model
-from .registry import MethodRegister, installed_methods
+from .registry import MethodRegister, Methods
 
 
 def register_builtin_methods(register: MethodRegister) -> None:
@@ -38,19 +39,13 @@ def register_builtin_methods(register: MethodRegister) -> None:
                     description="physics-informed (T = p × F contact point) + MAD outlier rejection + residual GP")
 
 
-def method(name: str | Method, where: str = "--method") -> Method:
-    """The installed method ``name`` (a :class:`Method` is returned as it is)."""
-    return name if isinstance(name, Method) else installed_methods().require(name, where)
-
-
-def parse_params(name: str | Method, values: dict, where: str = "--param") -> BaseModel:
-    """Validate training parameters for ``name``; errors name the key."""
-    m = method(name)
+def parse_params(m: Method, values: dict, where: str = "--param") -> BaseModel:
+    """Validate training parameters for method ``m``; errors name the key."""
     return validate(m.params, values, where)
 
 
-def train(name: str | Method, ds: Dataset, params: BaseModel | None = None) -> Fitted:
-    m = method(name)
+def train(m: Method, ds: Dataset, params: BaseModel | None = None) -> Fitted:
+    """Fit method ``m`` on ``ds`` with ``params`` (its defaults if None)."""
     p = params if params is not None else m.params()
     fitted = m.fit(ds.wrench, ds.theta_deg, p)
     if fitted.method != m.name:
@@ -92,7 +87,7 @@ def data_provenance(ds: Dataset, model_path: str | Path) -> dict:
         files.append({"path": _relative(part.path, model_path), "sha256": _sha256(part.path), "n": len(part),
                       "sidecar_sha256": _sha256(str(sidecar_path(Path(part.path)))), "sidecar": side})
     out = {"paths_relative_to": "model file folder", "n": len(ds), "files": files}
-    if len(files) == 1:  # the one-file fields of model files before several --data
+    if len(files) == 1:  # one file: its path, sha256 and sidecar at the top level as well
         out.update({"path": files[0]["path"], "sha256": files[0]["sha256"], "sidecar": files[0]["sidecar"]})
     return out
 
@@ -126,19 +121,19 @@ def _wrap(pred, arrays: dict):
     return StdScaled(pred, float(arrays["std_scale"])) if "std_scale" in arrays else pred
 
 
-def predictor(fitted: Fitted, m: Method | None = None):
-    """The predictor of a fit (``m``: its method, else looked up by ``fitted.method``)."""
-    m = m or method(fitted.method)
+def predictor(fitted: Fitted, m: Method):
+    """The predictor of a fit of method ``m``."""
     return _wrap(m.predictor(fitted.arrays, "<memory>"), fitted.arrays)
 
 
-def load_predictor(path: str | Path, expect_method: str | Method | None = None):
-    """Read a model file and build its method's predictor; the method the file records must be installed
-    (and be ``expect_method``, if given)."""
-    expected = expect_method if isinstance(expect_method, Method) else None
-    meta, arrays = load_model(path, expect_method.name if isinstance(expect_method, Method) else expect_method)
-    name = meta.get("method")
-    m = expected or installed_methods().require(str(name), file=str(path))
+def load_predictor(path: str | Path, methods: Method | Methods):
+    """Read a model file and build its method's predictor. ``methods``: the method the file must record,
+    or the installed methods, among which the file's method must be (``require(name, where, file)``)."""
+    meta, arrays = load_model(path, methods.name if isinstance(methods, Method) else None)
+    if isinstance(methods, Method):
+        m = methods
+    else:
+        m = methods.require(str(meta.get("method")), "method", file=str(path))
     pred = _wrap(m.predictor(arrays, str(path)), arrays)
     pred.meta = meta
     return pred
@@ -148,7 +143,7 @@ def load_predictor(path: str | Path, expect_method: str | Method | None = None):
 CALIBRATION_QUANTILE = 0.95
 
 
-def calibrate_std(name: str | Method, ds: Dataset, params: BaseModel | None, fitted: Fitted) -> dict:
+def calibrate_std(m: Method, ds: Dataset, params: BaseModel | None, fitted: Fitted) -> dict:
     """Widen ``fitted``'s std so that it holds on datasets it was not taught on: each file of ``ds`` is
     predicted by the method trained on the other files (leave one file out), and the std is scaled by
     the ``CALIBRATION_QUANTILE`` quantile of |error| / (2·std) over all of them — never narrowed (scale
@@ -158,7 +153,6 @@ def calibrate_std(name: str | Method, ds: Dataset, params: BaseModel | None, fit
     from .angles import err_deg
     from .dataset import concat_datasets
 
-    m = method(name)
     files = ds.files
     if len(files) < 2:
         raise UserInputError([Issue("--calibrate-std", None, None, "--data", "leave-one-file-out calibration needs "

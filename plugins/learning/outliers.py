@@ -1,4 +1,4 @@
-"""RMSE against the teaching-outlier rate (issue 17): where AdaBoost's robustness should show.
+"""RMSE against the teaching-outlier rate: where AdaBoost's robustness should show.
 
 The outliers are the two the paper names (V-C): *non-point contacts* ("the horn is not in point contact
 with the housing when the sensed wrench is recorded": the contact model's line contact, the load split
@@ -15,12 +15,16 @@ the taught ones). Every (rate, repeat) uses the same seeds for every method (pai
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .contact_model import DEFAULT_POSES, generate
 from .dataset import Dataset
 from .table3 import TEST, TRAIN, _seed
+
+if TYPE_CHECKING:
+    from .registry import Methods
 
 KINDS = {"non_point": "p_line", "interference": "p_interference", "off_point": "p_off_point"}
 LABELS = {"non_point": "non-point (line) contacts", "interference": "interference",
@@ -43,27 +47,27 @@ def sweep_datasets(variant, seed: int, kind: str, rate: float, test_rates: float
     return train, tests
 
 
-def run_sweep(variant, methods: list[str], rates: list[float], repeats: int, seed: int,
-              kinds: tuple[str, ...] = ("non_point", "interference"), progress=None) -> dict:
+def run_sweep(variant, names: list[str], rates: list[float], repeats: int, seed: int,
+              kinds: tuple[str, ...] = ("non_point", "interference"), progress=None, *, methods: Methods) -> dict:
     """``{"rates", "kinds", "methods", "repeats", "rmse": {kind: {method: [per rate: [per repeat: [RMSE of
-    Pose 0, 1, 2]]]}}}``."""
+    Pose 0, 1, 2]]]}}}`` for the methods ``names`` (among ``methods``, the installed ones)."""
     from .evaluate import evaluate
 
-    out: dict = {"rates": list(rates), "kinds": list(kinds), "methods": list(methods), "repeats": repeats,
+    out: dict = {"rates": list(rates), "kinds": list(kinds), "methods": list(names), "repeats": repeats,
                  "seed": seed, "poses": list(TEST["poses"]), "train": "Pose 0, 45 points at 8°, outliers at the rate",
                  "tests": "Poses 0, 1, 2, 24 points at 15°, no outliers", "rmse": {}}
     for kind in kinds:
-        out["rmse"][kind] = {m: [] for m in methods}
+        out["rmse"][kind] = {m: [] for m in names}
         for rate in rates:
-            acc: dict = {m: [] for m in methods}
+            acc: dict = {m: [] for m in names}
             for r in range(repeats):
                 train, tests = sweep_datasets(variant, seed + r, kind, rate)
-                ev = evaluate(train, tests, methods)
-                for m in methods:
+                ev = evaluate(train, tests, names, methods=methods)
+                for m in names:
                     acc[m].append(ev.methods[m]["rmse_deg"])
                 if progress is not None:
                     progress(kind, rate, r)
-            for m in methods:
+            for m in names:
                 out["rmse"][kind][m].append(acc[m])
     return out
 

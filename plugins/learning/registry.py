@@ -25,7 +25,7 @@ from pipeline_core.errors import Issue, PluginError, UserInputError
 from .contract import STAGE_KEYS, Method
 
 if TYPE_CHECKING:
-    import pluggy
+    from pipeline_core.plugins import Plugins
 
 #: name under which the per-manager registry object is registered with the plugin manager
 REGISTRY_PLUGIN = "learning.methods"
@@ -91,17 +91,14 @@ class MethodRegistry(Mapping[str, Method]):
         raise UserInputError([Issue(file or where, None, None, "method", msg)])
 
 
-def methods_of(pm: pluggy.PluginManager) -> MethodRegistry:
-    """The methods registered with plugin manager ``pm``."""
-    plugin = pm.get_plugin(REGISTRY_PLUGIN)
+#: the installed methods of one plugin manager, by name (``require`` gives a "did you mean")
+Methods = MethodRegistry
+
+
+def methods_of(plugins: Plugins) -> Methods:
+    """The methods registered with the plugin set ``plugins`` (:func:`pipeline_core.plugins.load_plugins`)."""
+    plugin = plugins.pm.get_plugin(REGISTRY_PLUGIN)
     if plugin is None:
         raise PluginError("no theta method registry: the plugin `learning` is not loaded "
                           "(see EARPHONE_CELL_PLUGINS in docs/troubleshooting.md)")
     return plugin.registry
-
-
-def installed_methods() -> MethodRegistry:
-    """The methods of this process's plugins (``pipeline_core.plugins.get_plugins``)."""
-    from pipeline_core.plugins import get_plugins
-
-    return methods_of(get_plugins().pm)

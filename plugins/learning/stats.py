@@ -38,7 +38,8 @@ def bootstrap_mean_ci(x, *, level: float = LEVEL, n_boot: int = N_BOOT, seed: in
 
 def summarize(per_repeat: dict[str, np.ndarray], poses: list[int], reference: str | None = "adaboost_gpr",
               key: str = "rmse") -> dict:
-    """``per_repeat[method]``: (repeats, poses) RMSE. Returns the issue-17 layout:
+    """``per_repeat[method]``: (repeats, poses) RMSE. Returns per method and pose the mean with its interval,
+    and per method the paired difference against ``reference``:
     ``{"methods": {m: {"poseK": {"<key>_mean_deg", "ci95_deg"}}}, "paired": {m: {"poseK": {"diff_mean_deg",
     "ci95_deg", "better_share"}}}}`` — ``paired`` holds ``m − reference`` (negative: m is better) for
     every method but the reference; ``better_share`` is the share of repeats where m beat it."""

@@ -52,12 +52,10 @@ def model_datasets(variant, seed: int, out_dir: Path, params: ContactModelParams
     return Table3Data(train, tests, list(TEST["poses"]))
 
 
-def recipe_methods(loaded) -> list[tuple[str, str]]:
-    """(stage name, method) of the recipe's regressor stages that are installed theta methods."""
-    from .registry import installed_methods
-
-    known = installed_methods()
-    return [(st.key, st.plugin) for st in loaded.recipe.stages if st.kind == "regressor" and st.plugin in known]
+def recipe_methods(loaded, methods) -> list[tuple[str, str]]:
+    """(stage name, method) of the recipe's regressor stages that are among ``methods`` (the installed θ
+    methods)."""
+    return [(st.key, st.plugin) for st in loaded.recipe.stages if st.kind == "regressor" and st.plugin in methods]
 
 
 def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
@@ -92,7 +90,7 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
     return Table3Data(sets[0], sets[1:], list(TEST["poses"]))
 
 
-# --------------------------------------------------------------------------- repeats with uncertainty (issue 17)
+# --------------------------------------------------------------------------- repeats with uncertainty
 
 #: the paper's method, against which every other method is compared pairwise
 REFERENCE = "adaboost_gpr"
@@ -114,7 +112,7 @@ def per_repeat(evs: list, names: list[str], key: str = "rmse_deg") -> dict[str, 
 
 
 def uncertainty_json(evs: list, names: list[str], poses: list[int], reference: str = REFERENCE) -> dict:
-    """The issue-17 layout: per method and pose the mean RMSE with its 95 % bootstrap interval (and the
+    """Per method and pose the mean RMSE with its 95 % bootstrap interval (and the
     trimmed RMSE's), per method the paired difference against ``reference`` (if it ran)."""
     from .stats import BOOT_SEED, LEVEL, N_BOOT, summarize
 

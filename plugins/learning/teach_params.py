@@ -63,7 +63,8 @@ class TeachParams(StrictModel):
     stale_timeout_s: float = Field(0.1, gt=0, le=5, description="time without a new sensor sample before a stop (s)")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
-    sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
+    sensor_yaw_deg: float = Field(0.0, ge=-360, le=360, description="sensor x axis from the tool x axis, about "
+                                  "tool z (the executor's sensor_yaw_deg)")
     tool_yaw_deg: float = Field(0.0, ge=-360, le=360, description="tool turned about its z axis (the horn "
                                 "axis) from x_tool = x_H while teaching: the executor meets the housing at any "
                                 "yaw (the side rule), so a model should be taught at several")

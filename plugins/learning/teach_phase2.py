@@ -1,4 +1,4 @@
-"""``pipeline teach --teach protocol=phase2``: teach the probes phase II makes (issue 14, decision 5).
+"""``pipeline teach --teach protocol=phase2``: teach the probes phase II makes.
 
 The scripted press of :mod:`.teach` records one tilted press per point; phase II of ``probe.mode: learned``
 instead lands the horn flat on the rim (phase I) and makes two short tilts whose sides follow from what it

@@ -1,4 +1,4 @@
-"""Fair baselines (issue 17): SVR and GPR whose hyper-parameters are chosen by cross-validation on the
+"""Fair baselines: SVR and GPR whose hyper-parameters are chosen by cross-validation on the
 training set only, each on (sin θ, cos θ) targets and on raw angles.
 
 * ``svr_cv`` / ``gpr_cv``: targets (sin θ, cos θ), prediction atan2 — wrap-safe.

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from earphone_plugins.learning.modelio import require
 from earphone_plugins.learning.contract import Fitted
+from earphone_plugins.learning.modelio import require
 
 METHOD = "knn_theta"
 

@@ -1,4 +1,4 @@
-"""Method variants of issue 17, registered through the open registry like any plugin's methods:
+"""Method variants, registered through the open registry like any plugin's methods:
 
 * ``adaboost_gpr_weighting`` / ``adaboost_gpr_resample``: Algorithm 1 with line 9 read as per-sample
   noise weighting or as the literal resampling by D (``adaboost_gpr`` itself takes ``algorithm=``);

@@ -1,9 +1,10 @@
-"""Issue 17: Algorithm 1's two readings against hand-computed weights, and the CV-tuned baselines."""
+"""Algorithm 1's two readings against hand-computed weights, and the CV-tuned baselines."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from learning_helpers import method
 
 from earphone_plugins.learning.adaboost import (
     AdaBoostGprParams,
@@ -91,9 +92,9 @@ def test_fit_follows_the_hand_rules(taught, algorithm):
 def test_variants_are_registered_methods(taught):
     W, th = taught
     for name, algorithm in (("adaboost_gpr_weighting", "weighting"), ("adaboost_gpr_resample", "resample")):
-        f = train(name, Dataset(W, th))
+        f = train(method(name), Dataset(W, th))
         assert f.method == name and f.info["algorithm"] == algorithm
-        theta, _ = predictor(f).predict(W)
+        theta, _ = predictor(f, method(name)).predict(W)
         assert theta.shape == th.shape
 
 
@@ -105,7 +106,7 @@ def test_cv_picks_different_hyperparameters_on_differently_scaled_data(taught):
         for name in ("svr_cv", "gpr_cv"):
             from earphone_plugins.learning.methods import parse_params
 
-            f = train(name, Dataset(W * scale, th), parse_params(name, {"standardize": False}))
+            f = train(method(name), Dataset(W * scale, th), parse_params(method(name), {"standardize": False}))
             chosen[name, scale] = f.info["cv"]["best"]
             assert f.info["cv"]["scope"] == "training set only"
     assert chosen["svr_cv", 1.0]["gamma"] > chosen["svr_cv", 10.0]["gamma"]
@@ -114,10 +115,10 @@ def test_cv_picks_different_hyperparameters_on_differently_scaled_data(taught):
 
 def test_cv_is_seeded_and_raw_form_is_labelled(taught):
     W, th = taught
-    a = train("svr_cv", Dataset(W, th))
-    b = train("svr_cv", Dataset(W, th))
+    a = train(method("svr_cv"), Dataset(W, th))
+    b = train(method("svr_cv"), Dataset(W, th))
     assert a.info["cv"] == b.info["cv"]
-    raw = train("gpr_cv_raw", Dataset(W, th))
+    raw = train(method("gpr_cv_raw"), Dataset(W, th))
     assert raw.info["target"] == "raw" and float(raw.arrays["raw"]) == 1.0
-    theta, std = predictor(raw).predict(W)
+    theta, std = predictor(raw, method("gpr_cv_raw")).predict(W)
     assert np.all((theta >= 0) & (theta < 360)) and np.all(np.isfinite(std))
