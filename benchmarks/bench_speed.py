@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -36,10 +37,11 @@ VARY = ["--vary", "variant.horn.mass_g=uniform(2.5,3.5)"]
 VALIDATE_BUDGET_S = 0.25
 
 
-def _cli(*args: str, timeout: float = 1800) -> tuple[float, subprocess.CompletedProcess]:
+def _cli(*args: str, timeout: float = 1800, env: dict[str, str] | None = None
+         ) -> tuple[float, subprocess.CompletedProcess]:
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "pipeline_core.cli", *args], capture_output=True, text=True,
-                       cwd=ROOT, timeout=timeout)
+                       cwd=ROOT, timeout=timeout, env={**os.environ, **(env or {})})
     wall = time.perf_counter() - t0
     if r.returncode not in (0, 1):
         raise RuntimeError(f"pipeline {' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
@@ -47,13 +49,13 @@ def _cli(*args: str, timeout: float = 1800) -> tuple[float, subprocess.Completed
 
 
 def sweep(n: int, jobs: int, executor: str = "local", address: str | None = None,
-          seed: int = 18) -> tuple[list[dict], dict]:
+          seed: int = 18, env: dict[str, str] | None = None) -> tuple[list[dict], dict]:
     """Rows of trials.csv and summary.json of one sweep (its folder removed)."""
     out = tempfile.mkdtemp(prefix="bench-speed-")
     try:
         extra = ["--address", address] if address else []
         _cli("sweep", RECIPE, "--trials", str(n), "--seed", str(seed), "--jobs", str(jobs), "--executor", executor,
-             *extra, "--out", out, *VARY)
+             *extra, "--out", out, *VARY, env=env)
         with open(Path(out) / "trials.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
         return rows, json.loads((Path(out) / "summary.json").read_text())
@@ -123,7 +125,7 @@ def collect(quick: bool = False, trials: int | None = None, with_ray: bool = Tru
         from earphone_plugins.sweep.raycluster import LocalRayCluster
 
         with LocalRayCluster(nodes=2, cpus_per_node=1, timeout_s=180) as cluster:
-            ray_rows, ray_sum = sweep(n, 2, "ray", cluster.address)
+            ray_rows, ray_sum = sweep(n, 2, "ray", cluster.address, env=cluster.env)
         figs.append(Figure("speed", "per-trial wall, 2-node Ray cluster", ray_sum["wall_s"] / n, "s",
                            "local pool, 2 workers", two["wall_s"] / n, target="overhead <= 10 % (gain >= 0.91)"))
         figs.append(Figure("speed", "rows: Ray same as local pool", float(same_rows(two_rows, ray_rows)), "", "",

@@ -8,7 +8,7 @@ import pytest
 from cellio_helpers import GarbageServer, TcpProxy, free_port, short_reply
 
 from earphone_plugins.cellio.link import ModbusPlcLink
-from earphone_plugins.cellio.params import LinkTiming, SimBehaviour
+from earphone_plugins.cellio.params import DEAD_PEER_BUDGET_S, LinkTiming, SimBehaviour
 from earphone_plugins.cellio.regmap import FaultCode, RegisterMap
 from earphone_plugins.cellio.simcell import SimCell
 from pipeline_core.errors import InfrastructureError
@@ -139,12 +139,24 @@ def test_malformed_frames_are_named(reply, match):
         bad.close()
 
 
-def test_stuck_heartbeat_means_the_plc_program_stopped(proxied, cell):
-    link, _ = proxied
-    link.wait_for_brace(1.0)  # job 1 taken; the next brace never comes because no result is reported
-    cell.peers["master"].freeze_heartbeat = True
-    dt, _ = _timed_error(lambda: link.wait_for_brace(5.0), r"master PLC at .*: heartbeat stuck at \d+ for 0\.2\d s")
-    assert dt < 0.5
+def test_stuck_heartbeat_means_the_plc_program_stopped():
+    """The master's heartbeat frozen: named within 0.5 s. The PLCs' own watch of the PC's heartbeat must not
+    fire first on a loaded machine, so here it has its widest limit and the PC beats every 20 ms (25 beats per
+    limit, where a starved thread once let the 0.3 s default lapse between 0.1 s beats)."""
+    cell = SimCell(RegisterMap(), SimBehaviour(brace_delay_s=0.0, brace_interval_s=0.0, scan_travel_s=0.02,
+                                               heartbeat_period_s=0.03, pc_heartbeat_timeout_s=DEAD_PEER_BUDGET_S)
+                   ).start()
+    link = ModbusPlcLink({k: ("127.0.0.1", p, 1) for k, p in cell.ports.items()}, RegisterMap(),
+                         LinkTiming(heartbeat_timeout_s=0.2, pc_heartbeat_period_s=0.02))
+    try:
+        link.wait_for_brace(1.0)  # job 1 taken; the next brace never comes because no result is reported
+        cell.peers["master"].freeze_heartbeat = True
+        dt, _ = _timed_error(lambda: link.wait_for_brace(5.0),
+                             r"master PLC at .*: heartbeat stuck at \d+ for 0\.2\d s")
+        assert dt < DEAD_PEER_S
+    finally:
+        link.close()
+        cell.close()
 
 
 def test_peer_fault_code_is_reported_by_name(cell):

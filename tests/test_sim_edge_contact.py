@@ -1,8 +1,10 @@
 """The held horn pressed onto the hole's edge: the convex collider reports no spurious deep contact.
 
-With MuJoCo's default ccd_tolerance (1e-6 m, as large as these parts' micrometre penetrations) the
-cylinder-on-box-ring contact at the edge of a tilted housing sometimes came out several times (and in the
-insertion benchmark up to 0.5 mm) too deep: a force pop of 60-200 N that tripped the guard.
+The sim runs the convex collider with ccd_tolerance 1e-9 m. On MuJoCo 3.x MuJoCo's default (1e-6 m, as large as
+these parts' micrometre penetrations) made the cylinder-on-box-ring contact at the edge of a tilted housing come
+out up to 0.5 mm too deep now and then: a 60-200 N force pop that tripped the guard. MuJoCo 4.2 (the locked
+version) changed the collider: both tolerances now give the same micrometre depths, measured below. The tight
+tolerance stays, since it costs nothing here and guards against that failure if a collider changes again.
 """
 
 import numpy as np
@@ -34,7 +36,10 @@ def test_edge_contact_depth_stays_physical(side):
     assert pen.max() < 0.015, pen.round(4)  # 5 N on a stiff edge: micrometres, never tens of micrometres
 
 
-def test_the_default_collider_tolerance_was_the_cause():
-    """Same presses with MuJoCo's default tolerance: some come out far too deep (kept as the evidence)."""
-    pen = _edge_penetrations_mm("right", ccd_tolerance_m=1e-6)
-    assert pen.max() > 0.02, pen.round(4)
+def test_the_default_collider_tolerance_now_gives_the_same_depths():
+    """Same presses with MuJoCo's default tolerance: on MuJoCo 4.2 as physical as with the sim's 1e-9 m, and
+    press by press within a micrometre of it (on 3.x some came out 0.03-0.5 mm deep)."""
+    default = _edge_penetrations_mm("right", ccd_tolerance_m=1e-6)
+    tight = _edge_penetrations_mm("right")
+    assert np.all(default > 0) and default.max() < 0.015, default.round(4)
+    assert np.abs(default - tight).max() < 0.001, (default - tight).round(4)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import signal
 import subprocess
 import sys
@@ -20,9 +21,10 @@ RECIPE = "examples/earphone-cell-knn/recipes/knn_only.yaml"
 VARY = ["--vary", "stages.regressor.params.k=randint(1,6)", "--vary", "variant.horn.mass_g=uniform(2,4)"]
 
 
-def sweep(*args, timeout=300):
+def sweep(*args, timeout=300, env=None):
     return subprocess.run([sys.executable, "-m", "pipeline_core.cli", "sweep", RECIPE, *args],
-                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout,
+                          env=None if env is None else {**os.environ, **env})
 
 
 def rows(out: Path, drop=("wall_s",)) -> list[dict]:
@@ -71,8 +73,12 @@ def test_two_node_ray_cluster_gives_the_local_pools_rows(tmp_path):
     assert a.returncode == 0, a.stderr
     with LocalRayCluster(nodes=2, cpus_per_node=1, timeout_s=150) as cluster:
         b = sweep("--trials", "6", *VARY, "--executor", "ray", "--address", cluster.address,
-                  "--out", str(tmp_path / "ray"), timeout=300)
+                  "--out", str(tmp_path / "ray"), timeout=300, env=cluster.env)
         assert b.returncode == 0, b.stderr + cluster.logs()[-2000:]
+        # without the cluster's token a driver is refused (Ray's token authentication), clearly and at once
+        c = sweep("--trials", "1", "--executor", "ray", "--address", cluster.address, "--out",
+                  str(tmp_path / "no-token"), timeout=120, env={"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": ""})
+        assert c.returncode == 3 and "token" in c.stderr.lower(), c.stderr[-2000:]
     assert not cluster.procs
     ra, rb = rows(tmp_path / "local"), rows(tmp_path / "ray")
     assert len(ra) == 6 and ra == rb

@@ -77,8 +77,8 @@ class SimUR5Params(StrictModel):
     multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
     ccd_tolerance_m: float = Field(
         1e-9, gt=0, le=1e-6, description="MuJoCo ccd_tolerance (m) of the convex collider; must be far below the "
-        "micrometre penetrations of these mm-sized parts (MuJoCo's 1e-6 default gives spurious 0.5 mm contacts "
-        "on the hole's edge: force pops)")
+        "micrometre penetrations of these mm-sized parts (on MuJoCo 3.x the 1e-6 default gave spurious 0.5 mm "
+        "contacts on the hole's edge: force pops; docs/simulation.md)")
     hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
     # --- brace, housings, horn nest
     brace_origin_mm: Vec3 = Field(

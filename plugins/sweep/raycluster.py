@@ -4,12 +4,19 @@ the ``ray`` executor against (``ray start --head`` and nodes joined to it, as a 
 Each node is a ``ray start --block`` process in its own session; :meth:`LocalRayCluster.stop` ends exactly
 those sessions (SIGTERM to each ``ray start``, then SIGKILL to what is left of its session), never other Ray
 instances on the machine (``ray stop`` would). Start-up is bounded by ``timeout_s``.
+
+Ray (2.61 on) runs a cluster with token authentication by default: every node and every driver must hold the
+cluster's token. The cluster makes a fresh random one in its own temporary folder (mode 0600, removed with
+the cluster) and :attr:`LocalRayCluster.env` carries ``RAY_AUTH_MODE=token`` and ``RAY_AUTH_TOKEN_PATH``:
+give that environment to whatever connects (``pipeline sweep --executor ray --address ...``), as a real
+cluster's token is copied to each machine.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -41,11 +48,17 @@ class LocalRayCluster:
         self.temp_dir = tempfile.mkdtemp(prefix="rayc-")  # short: Ray's socket paths are length-limited
         self.procs: list[subprocess.Popen] = []
         self.log_dir = Path(self.temp_dir) / "cli-logs"
+        token = Path(self.temp_dir) / "auth_token"
+        fd = os.open(token, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(secrets.token_hex(32))
+        #: what a process needs to join or drive this cluster (its token), on top of its own environment
+        self.env = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(token)}
 
     def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = (self.log_dir / f"{name}.log").open("wb")
-        env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_DISABLE_IMPORT_WARNING": "1"}
+        env = {**os.environ, **self.env, "RAY_USAGE_STATS_ENABLED": "0", "RAY_DISABLE_IMPORT_WARNING": "1"}
         p = subprocess.Popen([*_ray_cli(), "start", "--block", "--node-ip-address", "127.0.0.1",
                               "--num-cpus", str(self.cpus), "--num-gpus", "0", "--disable-usage-stats", *args],
                              stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
@@ -71,7 +84,7 @@ class LocalRayCluster:
         r = subprocess.run([sys.executable, "-c", (
             "import ray,sys;ray.init(address=sys.argv[1],log_to_driver=False,configure_logging=False);"
             "print(sum(1 for n in ray.nodes() if n['Alive']))"), self.address],
-            capture_output=True, text=True, timeout=60, env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"})
+            capture_output=True, text=True, timeout=60, env={**os.environ, **self.env, "RAY_USAGE_STATS_ENABLED": "0"})
         return int(r.stdout.strip().splitlines()[-1]) if r.returncode == 0 and r.stdout.strip() else 0
 
     def _wait_nodes(self, n: int, deadline: float) -> None:
