@@ -2,7 +2,9 @@
 
 Plugins implement them with ``@pipeline_core.hookimpl`` and are found through the
 ``earphone_cell`` entry-point group (built-in plugins too). A plugin adds hooks of its own through
-``pipeline_addhooks``. ``tests/test_core_engine.py::test_every_hook_is_documented_and_exercised``
+``pipeline_addhooks``; a registration hook of its own fills a table the core keeps per plugin manager
+(:class:`pipeline_core.tables.TableSpec`: ``register.table(SPEC)`` while registering,
+``plugins.registry.table(SPEC)`` afterwards). ``tests/test_core_engine.py::test_every_hook_is_documented_and_exercised``
 enforces that every hook here has a docstring saying when it is called and what it returns, and is fired.
 """
 
@@ -47,9 +49,11 @@ def pipeline_register_stages(register: Register) -> None:
     """Contribute stage implementations.
 
     Called once when the plugin manager is built. Call ``register.stage(kind, name, ...)``
-    for each stage the plugin offers (kinds: scanner, matcher, regressor, phase_executor,
-    safety_guard), giving its pydantic parameter model and the artifacts it consumes and
-    produces. Returns nothing; a name registered twice is an error naming both providers.
+    for each stage the plugin offers (kinds: line, scanner, matcher, regressor, phase_executor,
+    safety_guard), giving its pydantic parameter model, the artifacts it consumes and produces and,
+    optionally, ``check(params, plugins) -> list[Issue]`` run at recipe validation. Returns nothing;
+    a name registered twice is an error naming both providers. ``register.table(SPEC)`` reaches a
+    table another plugin's hook fills (θ methods, probe strategies).
     """
 
 
@@ -84,7 +88,8 @@ def pipeline_register_commands(cli: click.Group) -> None:
 
 # --------------------------------------------------------------------------- run lifecycle
 # Called by the engine during `pipeline run`, in this order:
-# run_start, (stage_start, stage_end | stage_error)*, run_end.
+# run_start, ((stage_start, stage_end | stage_error)*, cycle_end)+, run_end
+# (one cycle, or one per brace in line mode).
 
 
 @hookspec

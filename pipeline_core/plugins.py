@@ -8,9 +8,7 @@
 
 from __future__ import annotations
 
-import functools
 import os
-from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
@@ -18,47 +16,13 @@ import pluggy
 
 from . import PROJECT_NAME, hookspecs
 from .errors import PluginError
-from .registry import Register, Registry
+from .registry import Plugins, Register, Registry, call_registration, distribution_label, provider_label
 
 ENV_DISABLE = "EARPHONE_CELL_DISABLE_PLUGIN_AUTOLOAD"
 ENV_PLUGINS = "EARPHONE_CELL_PLUGINS"
 
-
-@dataclass
-class Plugins:
-    """A loaded plugin manager and what its plugins registered."""
-
-    pm: pluggy.PluginManager
-    registry: Registry
-    providers: dict[str, str] = field(default_factory=dict)  # plugin name -> "dist version"
-
-
-def _provider(ep: EntryPoint) -> str:
-    dist = getattr(ep, "dist", None)
-    if dist is None:
-        return "?"
-    return f"{dist.metadata['Name']} {dist.version}"
-
-
-@functools.lru_cache(maxsize=1)
-def _installed_providers() -> dict[str, str]:
-    return {ep.name: _provider(ep) for ep in entry_points(group=PROJECT_NAME) if getattr(ep, "dist", None)}
-
-
-def provider_label(plugin_name: str, plugin: object) -> str:
-    """``name (distribution version)``, as registrations name who made them (``local`` for a plugin
-    registered by hand, or its ``__provider__``)."""
-    dist = _installed_providers().get(plugin_name) or getattr(plugin, "__provider__", "local")
-    return f"{plugin_name} ({dist})"
-
-
-def call_registration(hook: pluggy.HookCaller, register: Any) -> None:
-    """Call a registration hook plugin by plugin, in pluggy's call order, setting ``register.provider`` to
-    each plugin first, so a name registered twice is an error naming both. For hooks a plugin added
-    through ``pipeline_addhooks`` too (learning methods, probe strategies)."""
-    for impl in reversed(hook.get_hookimpls()):
-        register.provider = provider_label(impl.plugin_name, impl.plugin)
-        impl.function(register=register)
+__all__ = ["ENV_DISABLE", "ENV_PLUGINS", "Plugins", "call_registration", "get_plugins", "load_plugins",
+           "provider_label", "reset_plugins"]
 
 
 def _selected_entry_points() -> list[EntryPoint]:
@@ -82,11 +46,12 @@ def load_plugins(extra: list[tuple[str, Any]] | None = None) -> Plugins:
         try:
             plugin = ep.load()
         except Exception as exc:  # a broken plugin must not look like a missing one
-            raise PluginError(f"plugin {ep.name!r} ({ep.value}, from {_provider(ep)}) failed to import: {exc}") from exc
+            raise PluginError(f"plugin {ep.name!r} ({ep.value}, from {distribution_label(ep)}) failed to import: "
+                              f"{exc}") from exc
         if pm.is_registered(plugin):
             continue
         pm.register(plugin, name=ep.name)
-        providers[ep.name] = _provider(ep)
+        providers[ep.name] = distribution_label(ep)
     for name, plugin in extra or []:
         pm.register(plugin, name=name)
         providers[name] = getattr(plugin, "__provider__", "local")
@@ -96,12 +61,14 @@ def load_plugins(extra: list[tuple[str, Any]] | None = None) -> Plugins:
     except pluggy.PluginValidationError as exc:
         raise PluginError(f"plugin {exc.plugin!r} implements an unknown hook: {exc}") from exc
 
-    registry = Registry()
+    registry = Registry(pm)
     register = Register(registry)
     for hook in (pm.hook.pipeline_register_backends, pm.hook.pipeline_register_stages,
                  pm.hook.pipeline_register_executors):
         call_registration(hook, register)
-    return Plugins(pm, registry, providers)
+    plugins = Plugins(pm, registry, providers)
+    registry.plugins = plugins
+    return plugins
 
 
 _cached: Plugins | None = None

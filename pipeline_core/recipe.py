@@ -13,13 +13,15 @@ from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Literal
 
+import pluggy
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .errors import Issue, RecipeError, UserInputError
+from . import PROJECT_NAME
+from .errors import Issue, PluginError, RecipeError, UserInputError
 from .inputfiles import file_fields, file_problem
 from .limits import Seed, describe, limit, read_bounded
-from .registry import Registry
+from .registry import Plugins, Registry, StageInfo
 from .validation import issue_at as _issue_at
 from .validation import issues_from_validation
 from .validation import locate as _locate
@@ -438,10 +440,13 @@ def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | N
             issues.append(_issue_at(pos, where + ("plugin",), file, exc.args[0], value=True))
             return None
         try:
-            return info.params.model_validate(params)
+            model = info.params.model_validate(params)
         except ValidationError as exc:
             issues.extend(issues_from_validation(exc, info.params, file, prefix=where + ("params",), pos=pos))
             return None
+        if isinstance(info, StageInfo) and info.check is not None:
+            issues.extend(_stage_check(info, model, registry, where + ("params",), pos, file))
+        return model
 
     stages_raw: list[Any] = data["stages"] if isinstance(data.get("stages"), list) else []
     stage_params = [check_params(s.get("kind") if isinstance(s, dict) else None, s, ("stages", i), True)
@@ -471,6 +476,32 @@ def load_recipe(path: str | FsPath, registry: Registry, overrides: list[str] | N
         overrides=list(overrides or []),
         metrics=metrics,
     )
+
+
+def _stage_check(info: StageInfo, params: BaseModel, registry: Registry, where: Path, pos: Positions,
+                 file: str) -> list[Issue]:
+    """The issues of a stage's own ``check(params, plugins)``, located in the recipe: an issue without a
+    path is about the field ``where + issue.field`` (a dotted path inside the params block)."""
+    assert info.check is not None
+    plugins = registry.plugins or Plugins(pluggy.PluginManager(PROJECT_NAME), registry)
+    try:
+        found = list(info.check(params, plugins))
+    except UserInputError as exc:
+        found = exc.issues
+    except Exception as exc:  # a broken check is the plugin's fault, not the recipe's
+        raise PluginError(f"{info.provider}: the check of stage {info.kind}/{info.name} raised "
+                          f"{type(exc).__name__}: {exc}") from exc
+    out: list[Issue] = []
+    for issue in found:
+        if not isinstance(issue, Issue):
+            raise PluginError(f"{info.provider}: the check of stage {info.kind}/{info.name} returned "
+                              f"{issue!r}, not an Issue")
+        if issue.path:
+            out.append(issue)
+            continue
+        sub = tuple(int(p) if p.isdigit() else p for p in issue.field.split(".") if p)
+        out.append(_issue_at(pos, where + sub, file, issue.message, value=True))
+    return out
 
 
 def declared_metrics(recipe: Recipe, registry: Registry) -> dict[str, tuple[Metric, str]]:
