@@ -14,12 +14,16 @@ from pipeline_core import hookimpl
 @hookimpl
 def pipeline_addhooks(pluginmanager):
     from . import hookspecs
-    from .registry import REGISTRY_PLUGIN
-    from .stages import MethodsPlugin
 
     pluginmanager.add_hookspecs(hookspecs)
-    # the method registry lives with this manager; it registers one regressor stage per method
-    pluginmanager.register(MethodsPlugin(pluginmanager), name=REGISTRY_PLUGIN)
+
+
+@hookimpl
+def pipeline_register_stages(register):
+    """One regressor stage per θ method of this plugin manager (its table ``registry.THETA_METHODS``)."""
+    from .stages import register_stages
+
+    register_stages(register)
 
 
 @hookimpl(tryfirst=True)  # the built-in methods come first in listings

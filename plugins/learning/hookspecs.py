@@ -18,10 +18,11 @@ if TYPE_CHECKING:
 def pipeline_register_theta_methods(register: MethodRegister) -> None:
     """Contribute θ regressor methods.
 
-    Called once per plugin manager, after every plugin is registered and before the stages are
-    collected. Call ``register.method(name, fit=, predictor=, params=, description=)`` for each
-    method (see ``earphone_plugins.learning.contract.Method`` for the contract of ``fit`` and ``predictor``).
-    Each method becomes a regressor stage ``name``, a ``pipeline train --method name`` and a
-    ``pipeline evaluate --methods`` entry; its model files record ``method: name``. Returns nothing;
-    a name registered twice is an error naming both providers.
+    Called once per plugin manager, plugin by plugin, when its stages are registered (the learning
+    plugin's ``pipeline_register_stages`` asks for the table ``registry.THETA_METHODS``). Call
+    ``register.method(name, fit=, predictor=, params=, description=)`` for each method (see
+    ``earphone_plugins.learning.contract.Method`` for the contract of ``fit`` and ``predictor``). Each
+    method becomes a regressor stage ``name``, a ``pipeline train --method name`` and a ``pipeline
+    evaluate --methods`` entry; its model files record ``method: name``. Returns nothing; a name
+    registered twice is an error naming both providers.
     """

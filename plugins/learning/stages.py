@@ -1,7 +1,6 @@
 """Regressor stages, one per registered method: publish ``theta_model`` from a model file made by
 ``pipeline train`` (``model:``), or fit the method on a taught CSV when the stage runs (``data:``,
-with the method's training parameters beside it). :class:`MethodsPlugin` collects a plugin manager's
-methods and registers their stages."""
+with the method's training parameters beside it). :func:`register_stages` registers them."""
 
 from __future__ import annotations
 
@@ -9,17 +8,13 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
-from pipeline_core import hookimpl
 from pipeline_core.inputfiles import FileRef
-from pipeline_core.plugins import call_registration
 from pipeline_core.variant import StrictModel
 
 from .contract import Method
-from .registry import MethodRegister, MethodRegistry
+from .registry import THETA_METHODS
 
 if TYPE_CHECKING:
-    import pluggy
-
     from pipeline_core.registry import Register
 
 
@@ -137,31 +132,14 @@ def stage_factory(method: Method):
     return factory
 
 
-class MethodsPlugin:
-    """Added to the plugin manager by the learning plugin's ``pipeline_addhooks``: collects the methods
-    (once, after every plugin is registered) and registers one regressor stage per method."""
-
-    def __init__(self, pm: pluggy.PluginManager):
-        self._pm = pm
-        self._registry: MethodRegistry | None = None
-
-    @property
-    def registry(self) -> MethodRegistry:
-        if self._registry is None:
-            methods: dict[str, Method] = {}
-            # plugin by plugin, in call order (the learning plugin's is `tryfirst`), so each method knows
-            # who registered it
-            call_registration(self._pm.hook.pipeline_register_theta_methods, MethodRegister(methods))
-            self._registry = MethodRegistry(methods)
-        return self._registry
-
-    @hookimpl
-    def pipeline_register_stages(self, register: Register) -> None:
-        asked = register.provider
-        try:
-            for m in self.registry.values():
-                register.provider = m.provider  # the stage is the method's: `pipeline plugins` names its provider
-                register.stage("regressor", m.name, factory=stage_factory(m), params=stage_params(m),
-                               produces={"theta_model"}, description=m.description)
-        finally:
-            register.provider = asked
+def register_stages(register: Register) -> None:
+    """One regressor stage per θ method of ``register``'s plugin manager (its table ``THETA_METHODS``), each
+    under the provider of its method (``pipeline plugins`` names it)."""
+    asked = register.provider
+    try:
+        for m in register.table(THETA_METHODS).values():
+            register.provider = m.provider
+            register.stage("regressor", m.name, factory=stage_factory(m), params=stage_params(m),
+                           produces={"theta_model"}, description=m.description)
+    finally:
+        register.provider = asked
