@@ -115,7 +115,6 @@ class RecipeSetup:
 def trial(seed: int, *, fault: str | None = None, blind: bool = False, setup: RecipeSetup | None = None,
           out_dir: Path = Path("/tmp/bench_assembly")) -> dict:
     """One insertion. Returns success, cycle time (robot s), safety events, peak forces."""
-    from earphone_plugins.assembly.executor import SixPhaseExecutor
     from earphone_plugins.safety.guard import WrenchGuard
     from earphone_plugins.sim import backends
 
@@ -167,7 +166,7 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, setup: Re
         outcome, reason = "ok", ""
         wall = time.perf_counter()
         try:
-            SixPhaseExecutor(params, ctx).run(ctx)
+            ctx.stage.factory(params, ctx).run(ctx)  # the executor as the engine builds it
         except SafetyStop as exc:
             outcome, reason = "stop", f"{exc.event.get('rule')}: {exc.event.get('detail')}"
         except StageFailed as exc:

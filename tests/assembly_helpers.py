@@ -252,3 +252,19 @@ class RimContact:
         F = np.array([0.0, 0.0, f.sum()])
         T = np.cross(pts - robot.pos, np.column_stack([np.zeros_like(f), np.zeros_like(f), f])).sum(axis=0)
         return np.concatenate([robot.rot.inv().apply(F), robot.rot.inv().apply(T)])
+
+
+def installed_strategies():
+    """The probe strategies of this process's plugin set (what a recipe run with the installed plugins has)."""
+    from earphone_plugins.assembly.probes.registry import strategies_of
+    from pipeline_core.plugins import get_plugins
+
+    return strategies_of(get_plugins().pm)
+
+
+def six_phase_params(**params):
+    """``six_phase`` params validated by the installed plugin set's model (every probe strategy's block,
+    ``probe.wobble`` ..., present with its defaults)."""
+    from pipeline_core.plugins import get_plugins
+
+    return get_plugins().registry.stage("phase_executor", "six_phase").params(**params)

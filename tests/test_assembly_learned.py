@@ -7,11 +7,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from assembly_helpers import TOOL_DOWN, RimContact, ScriptedRobot, ScriptedSensor, scripted_ctx
+from assembly_helpers import (
+    TOOL_DOWN,
+    RimContact,
+    ScriptedRobot,
+    ScriptedSensor,
+    installed_strategies,
+    scripted_ctx,
+    six_phase_params,
+)
 
+from earphone_plugins.assembly.control_loop import ControlLoop
 from earphone_plugins.assembly.fusion import FusionLimits, GateLimits, combine_predictions, fuse_theta, gate_theta
-from earphone_plugins.assembly.motion import ControlLoop
-from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.primitives import pose_above
 from earphone_plugins.learning.teach import TeachParams
@@ -25,7 +32,7 @@ def _err(a, b):
 
 
 def _params(**probe):
-    base = SixPhaseParams()
+    base = six_phase_params()
     return base.model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0),
                                    "probe": base.probe.model_copy(update={"mode": "learned", **probe})})
 
@@ -40,7 +47,7 @@ def _cell(tmp_path, start_xy_m, p):
     from scipy.spatial.transform import Rotation
 
     loop.set_task_frame([*HOLE_XY_M, 0.0], Rotation.identity())
-    return robot, ctx, loop, Phases(loop, p, ctx)
+    return robot, ctx, loop, Phases(loop, p, ctx, installed_strategies())
 
 
 def _on_rim(tmp_path, theta_tool_deg, rho_mm, p):
@@ -49,7 +56,7 @@ def _on_rim(tmp_path, theta_tool_deg, rho_mm, p):
     t = np.deg2rad(theta_tool_deg)
     off = -np.array([np.cos(t), -np.sin(t)]) * rho_mm / 1000.0  # the horn axis O, from O'
     robot, ctx, loop, ph = _cell(tmp_path, HOLE_XY_M + off, p)
-    from earphone_plugins.assembly.motion import pose_R
+    from earphone_plugins.assembly.control_loop import pose_R
 
     loop.move_to(pose_above(np.array([*off, 0.0]), pose_R(TOOL_DOWN), p.approach_height_mm), p.grasp_speed_mm_s,
                  tol_mm=0.01, tol_deg=0.02)
@@ -83,7 +90,7 @@ class TiltFramePredictor:
 def _sides(tmp_path, theta_true, rho_mm, p):
     """The tilt sides ψ the learned probe takes for this placement (a run of its own)."""
     robot, ctx, loop, ph = _on_rim(tmp_path / "sides", theta_true, rho_mm, p)
-    from earphone_plugins.assembly.motion import pose_R
+    from earphone_plugins.assembly.control_loop import pose_R
 
     return [x["psi_deg"] for x in ph.probe_once("learned", pose_R(loop.pose()), p.probe.tilt_deg, 0).probes]
 

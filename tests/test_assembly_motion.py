@@ -112,8 +112,8 @@ def test_a_blended_pick_and_transfer_pass_their_waypoints_without_stopping(tmp_p
     from assembly_helpers import scripted_ctx
     from sim_helpers import make_cell
 
+    from earphone_plugins.assembly.control_loop import ControlLoop, tool_down
     from earphone_plugins.assembly.freemoves import FreeMoves
-    from earphone_plugins.assembly.motion import ControlLoop, tool_down
     from earphone_plugins.assembly.primitives import pose_above
 
     world, robot, ft = make_cell(control_rate_hz=rate_hz)

@@ -13,11 +13,12 @@ from assembly_helpers import (
     RimContact,
     ScriptedRobot,
     ScriptedSensor,
+    installed_strategies,
     scripted_ctx,
 )
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import Admittance, ControlLoop, pose_R
+from earphone_plugins.assembly.control_loop import Admittance, ControlLoop, pose_R
 from earphone_plugins.assembly.params import AdmittanceGains, SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
 from earphone_plugins.safety.guard import GuardParams
@@ -32,7 +33,7 @@ def cell(tmp_path, contacts, z0_mm=2.0, params=None, guard=None, **sensor_kw):
     ctx = scripted_ctx(robot, sensor, tmp_path, guard)
     p = params or SixPhaseParams()
     loop = ControlLoop(ctx, ctx.guard, p)
-    return robot, sensor, ctx, loop, Phases(loop, p, ctx)
+    return robot, sensor, ctx, loop, Phases(loop, p, ctx, installed_strategies())
 
 
 def test_admittance_follows_force_error():
@@ -164,13 +165,14 @@ def test_phase_VI_guard_trip_is_a_protective_stop_in_phase_VI(tmp_path):
     assert robot.stopped and robot.motion_after_stop == 0
 
 
-def _on_rim(tmp_path, theta_true_deg, e_mm=0.8):
+def _on_rim(tmp_path, theta_true_deg, e_mm=0.8, params=None):
     """The horn resting on the face, its axis e_mm from the hole's; returns the cell and the phases."""
     # tool z down: tool x = base x, tool y = -base y, so the hole lies at (cos θ, -sin θ) in the base
     t = np.deg2rad(theta_true_deg)
     hole = np.array([np.cos(t), -np.sin(t)]) * e_mm / 1000.0
     # a stiff face (300 N/mm): the admittance settles within a probe, as on the cell's parts
-    robot, sensor, ctx, loop, ph = cell(tmp_path, [RimContact(hole, stiffness_n_per_mm=300.0)], z0_mm=-0.02)
+    robot, sensor, ctx, loop, ph = cell(tmp_path, [RimContact(hole, stiffness_n_per_mm=300.0)], z0_mm=-0.02,
+                                        params=params)
     loop.hold(0.02)
     return robot, ctx, loop, ph
 
@@ -178,8 +180,7 @@ def _on_rim(tmp_path, theta_true_deg, e_mm=0.8):
 @pytest.mark.parametrize("mode", ["wobble", "tilt_steps"])
 @pytest.mark.parametrize("theta_true", [30.0, 145.0, 250.0])
 def test_phase_II_finds_theta_from_the_probes_and_the_regressor(tmp_path, theta_true, mode):
-    robot, ctx, loop, ph = _on_rim(tmp_path, theta_true)
-    ph.p = ph.p.model_copy(update={"probe": ph.p.probe.model_copy(update={"mode": mode})})
+    robot, ctx, loop, ph = _on_rim(tmp_path, theta_true, params=SixPhaseParams(probe={"mode": mode}))
     model = FixedPredictor([(theta_true + 4.0, 5.0)])
     est = ph.estimate_theta(model)
     err = lambda a: abs((a - theta_true + 180.0) % 360.0 - 180.0)

@@ -11,24 +11,34 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from assembly_helpers import TOOL_DOWN, FixedPredictor, RimContact, ScriptedRobot, ScriptedSensor, scripted_ctx
+from assembly_helpers import (
+    TOOL_DOWN,
+    FixedPredictor,
+    RimContact,
+    ScriptedRobot,
+    ScriptedSensor,
+    installed_strategies,
+    scripted_ctx,
+    six_phase_params,
+)
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import ControlLoop, pose_R
+from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
-from earphone_plugins.assembly.probes.base import ContactEstimate, ProbeStrategy, strategies_of
+from earphone_plugins.assembly.probes.contract import ContactEstimate, ProbeStrategy
+from earphone_plugins.assembly.probes.registry import strategies_of
 from earphone_plugins.assembly.probes.two_tilt import theta_from_tilts, turn_wrench_z
 from pipeline_core import hookimpl
-from pipeline_core.errors import PluginError, UserInputError
+from pipeline_core.errors import PluginError
 from pipeline_core.plugins import load_plugins
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _probe(**kw):
-    return SixPhaseParams().probe.model_copy(update=kw)
+    return six_phase_params().probe.model_copy(update=kw)
 
 
 def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
@@ -40,9 +50,9 @@ def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
     robot = ScriptedRobot([0.0, 0.0, 0.0005, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole_xy, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path)
-    p = (params or SixPhaseParams()).model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)})
+    p = (params or six_phase_params()).model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)})
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx)
+    ph = Phases(loop, p, ctx, installed_strategies())
     ph.approach(np.zeros(3), hole_depth_mm=3.0)
     return robot, ctx, loop, ph
 
@@ -54,7 +64,7 @@ def _err(a, b):
 @pytest.mark.parametrize("theta_true", [0.0, 145.0, 250.0])
 @pytest.mark.parametrize("e_mm", [0.4, 1.2])
 def test_two_tilt_finds_theta_from_two_point_contacts(tmp_path, theta_true, e_mm):
-    p = SixPhaseParams(probe=_probe(mode="two_tilt"))
+    p = six_phase_params(probe=_probe(mode="two_tilt"))
     robot, ctx, loop, ph = _rim_cell(tmp_path, theta_true, e_mm, p)
     t0 = robot.robot_time_s()
     est = ph.estimate_theta(FixedPredictor([(theta_true + 3.0, 6.0)]))
@@ -73,8 +83,8 @@ def test_two_tilt_finds_theta_from_two_point_contacts(tmp_path, theta_true, e_mm
 
 def test_two_tilt_refused_falls_back_to_the_wobble(tmp_path):
     # no contact counts as an end of the supported arc: the two-tilt estimate is refused, the wobble decides
-    never = SixPhaseParams().probe.two_tilt.model_copy(update={"min_swing_deg": 89.0})
-    p = SixPhaseParams(probe=_probe(mode="two_tilt", fallback="wobble", two_tilt=never))
+    never = six_phase_params().probe.two_tilt.model_copy(update={"min_swing_deg": 89.0})
+    p = six_phase_params(probe=_probe(mode="two_tilt", fallback="wobble", two_tilt=never))
     robot, ctx, loop, ph = _rim_cell(tmp_path, 60.0, 0.8, p)
     model = FixedPredictor([(62.0, 8.0), (62.0, 8.0)])
     est = ph.estimate_theta(model)
@@ -87,14 +97,14 @@ def test_two_tilt_refused_falls_back_to_the_wobble(tmp_path):
 
 
 def test_two_tilt_without_a_hole_is_uncertain_and_says_why(tmp_path):
-    p = SixPhaseParams(probe=_probe(mode="two_tilt"), max_reprobes=1)
+    p = six_phase_params(probe=_probe(mode="two_tilt"), max_reprobes=1)
     robot, ctx, loop, ph = _rim_cell(tmp_path, 0.0, params=p, hole=False)
     with pytest.raises(PhaseError, match=r"set 1 \(two_tilt, tilt 3.0°\).*set 2 \(two_tilt, tilt 4.5°\)"):
         ph.estimate_theta(FixedPredictor([(0.0, 2.0), (0.0, 2.0)]))
 
 
 def test_two_tilt_geometry_on_known_contact_points():
-    tt = SixPhaseParams().probe.two_tilt
+    tt = six_phase_params().probe.two_tilt
     at = lambda deg, r=5.0: r * np.array([np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))])
     # hole towards 30°, ends of the supported arc at 30 ± 92°: tilt A (60°) rocks onto 122°, tilt B (-8°) onto -62°
     th, sd, text, fig = theta_from_tilts(60.0, at(122.0), 30.0 + 92.0 - 180.0 + 50.0, at(-62.0), 5.0, tt)
@@ -155,11 +165,11 @@ def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     assert strategies.info("wobble").provider.startswith("assembly (earphone-cell ")
     # the recipe's params, validated against this plugin set: the outside key and its options are accepted
     model = plugins.registry.stage("phase_executor", "six_phase").params
-    params = model.model_validate({"probe": {"mode": "fixed_guess", "options": {"theta_deg": 33.0}}})
+    params = model.model_validate({"probe": {"mode": "fixed_guess", "fixed_guess": {"theta_deg": 33.0}}})
     with pytest.raises(ValidationError, match="did you mean 'fixed_guess'"):
-        model.model_validate({"probe": {"mode": "fixed_gues", "options": {"theta_deg": 33.0}}})
+        model.model_validate({"probe": {"mode": "fixed_gues", "fixed_guess": {"theta_deg": 33.0}}})
     with pytest.raises(ValidationError, match="theta_deg"):
-        model.model_validate({"probe": {"mode": "fixed_guess", "options": {"theta_deg": 400}}})
+        model.model_validate({"probe": {"mode": "fixed_guess", "fixed_guess": {"theta_deg": 400}}})
     # the stage factory of that plugin set builds an executor that knows the strategy; phase II uses it
     robot, ctx, loop, _ = _rim_cell(tmp_path, 120.0)
     executor = plugins.registry.stage("phase_executor", "six_phase").factory(params, ctx)
@@ -170,19 +180,18 @@ def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     assert isinstance(ph.strategy("fixed_guess"), ProbeStrategy)
 
 
-def test_the_installed_plugin_set_does_not_know_an_outside_strategy(tmp_path):
-    robot, ctx, loop, _ = _rim_cell(tmp_path, 120.0)
-    from earphone_plugins.assembly.executor import SixPhaseExecutor
-
-    with pytest.raises(UserInputError) as ei:
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(mode="fixed_guess")), ctx)
-    msg = str(ei.value.issues[0])
+def test_the_installed_plugin_set_does_not_know_an_outside_strategy():
+    with pytest.raises(ValidationError) as ei:
+        six_phase_params(probe={"mode": "fixed_guess"})
+    msg = str(ei.value)
     assert "probe.mode" in msg and "no probe strategy 'fixed_guess'" in msg
     assert "registered: learned, tilt_steps, two_tilt, wobble" in msg
-    with pytest.raises(UserInputError, match="did you mean 'two_tilt'"):
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(fallback="two_tilts")), ctx)
-    with pytest.raises(UserInputError, match="takes no options"):
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(options={"x": 1})), ctx)
+    with pytest.raises(ValidationError, match="did you mean 'two_tilt'"):
+        six_phase_params(probe={"fallback": "two_tilts"})
+    with pytest.raises(ValidationError, match="probe.fixed_guess"):  # no such strategy, no such block
+        six_phase_params(probe={"fixed_guess": {"theta_deg": 33.0}})
+    with pytest.raises(ValidationError, match="the block named by its key, probe.wobble"):
+        six_phase_params(probe={"mode": "wobble", "options": {"rev_s": 1.0}})
 
 
 def test_a_strategy_key_registered_twice_names_both_plugins():

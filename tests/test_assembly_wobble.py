@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from assembly_helpers import TOOL_DOWN, RimContact, ScriptedRobot, ScriptedSensor, scripted_ctx
+from assembly_helpers import (
+    TOOL_DOWN,
+    RimContact,
+    ScriptedRobot,
+    ScriptedSensor,
+    installed_strategies,
+    scripted_ctx,
+    six_phase_params,
+)
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import ControlLoop, pose_R
-from earphone_plugins.assembly.params import SixPhaseParams
+from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.probes.wobble import support_arc, wobble
 
@@ -62,13 +69,13 @@ def test_wobble_rolls_once_round_and_comes_back_flat(tmp_path):
     robot = ScriptedRobot([0.0, 0.0, -0.00002, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path, None)
-    p = SixPhaseParams()
+    p = six_phase_params()
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx)
+    ph = Phases(loop, p, ctx, installed_strategies())
     loop.hold(0.02)
     R_flat = pose_R(loop.pose())
     t0 = robot.robot_time_s()
-    res = wobble(ph.m, R_flat, p.probe.tilt_deg)
+    res = wobble(ph.m, R_flat, p.probe.tilt_deg, p.probe.wobble)
     sweep_s = (1.0 + p.probe.wobble.overlap_deg / 360.0) / p.probe.wobble.rev_s
     assert robot.robot_time_s() - t0 == pytest.approx(sweep_s + 2 * p.probe.wobble.ramp_s, abs=0.01)
     un = np.unwrap(res["psi"])

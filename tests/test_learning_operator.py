@@ -14,7 +14,7 @@ from cellio_helpers import FakeUr, make_fake_ur
 from rich.console import Console
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import gravity_wrench
+from earphone_plugins.assembly.control_loop import gravity_wrench
 from earphone_plugins.cellio.params import UrRtdeParams
 from earphone_plugins.cellio.ur_robot import UrRtdeRobot
 from earphone_plugins.learning.operator import OperatorParams, ScriptedKeys, operator_teach

@@ -60,15 +60,12 @@ def test_base_aligned_horn_keeps_the_axis_and_reads_the_bead():
 
 
 def test_executor_fallback_agrees_with_matcher():
-    """The six_phase executor computes the rotation itself when the matcher gives none; with our
-    yaw-aligned horn frame both give the same answer."""
-    executor = pytest.importorskip("earphone_plugins.assembly.executor")
-    from pipeline_core.artifacts import Match, PartPoses
+    """The six_phase executor computes the rotation itself when the matcher gives none (the side rule of its
+    brace plan); with our yaw-aligned horn frame both give the same answer."""
+    brace = pytest.importorskip("earphone_plugins.assembly.brace")
 
     T_h = T_yaw(40.0, (420.0, -120.0, 21.0))
     T_n, bead = base_aligned_horn(T_yaw(-65.0, (478.0, -118.0, 15.0)))
     for side in ("left", "right"):
-        poses = PartPoses({f"{side}_housing": Match(f"{side}_housing", T_h, 1.0), "horn": Match("horn", T_n, 1.0)},
-                          horn_dispensing_deg=bead, gripper_rotation_deg=None)
-        theirs = executor.side_rule_rotation_deg(poses, side, T_h, T_n, None)
+        theirs = brace.side_rule_turn_deg(bead, side, T_h, T_n, None)
         assert theirs == pytest.approx(gripper_rotation_deg(T_h, side, bead), abs=1e-9)

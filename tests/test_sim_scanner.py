@@ -9,7 +9,7 @@ import pytest
 from assembly_helpers import ScriptedRobot, scripted_ctx
 from sim_helpers import make_cell
 
-from earphone_plugins.assembly.motion import ControlLoop
+from earphone_plugins.assembly.control_loop import ControlLoop
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard
 from earphone_plugins.sim.cell import make_cell as make_sim_cell

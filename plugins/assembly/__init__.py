@@ -1,7 +1,8 @@
 """Assembly plugin: the ``six_phase`` phase executor, phase II's probe strategies and the run's HTML report.
 
 Hooks only; the executor is in :mod:`.executor` (registered by :mod:`.stage`), the probe strategies in
-:mod:`.probes` (their hook in :mod:`.hookspecs`), the report (matplotlib) in :mod:`.report`.
+:mod:`.probes` (their contract in :mod:`.probes.contract`, their registry in :mod:`.probes.registry`, their
+hook in :mod:`.hookspecs`), the report (matplotlib) in :mod:`.report`.
 """
 
 from __future__ import annotations
@@ -11,49 +12,53 @@ from pipeline_core import hookimpl
 
 @hookimpl
 def pipeline_addhooks(pluginmanager) -> None:
-    """Add ``pipeline_register_probe_strategies`` (:mod:`.hookspecs`), and the per-manager strategies
-    object (:class:`.probes.base.StrategiesPlugin`) that registers the ``six_phase`` stage knowing that
-    manager's strategies (:mod:`.stage`)."""
+    """Add ``pipeline_register_probe_strategies`` (:mod:`.hookspecs`), the per-manager strategies object
+    (:class:`.probes.registry.StrategiesPlugin`) and the ``six_phase`` stage knowing that manager's
+    strategies (:class:`.stage.SixPhaseStage`)."""
     from . import hookspecs
-    from .probes.base import REGISTRY_PLUGIN, StrategiesPlugin
+    from .probes.registry import REGISTRY_PLUGIN, StrategiesPlugin
+    from .stage import STAGE_PLUGIN, SixPhaseStage
 
     pluginmanager.add_hookspecs(hookspecs)
     pluginmanager.register(StrategiesPlugin(pluginmanager), name=REGISTRY_PLUGIN)
+    pluginmanager.register(SixPhaseStage(pluginmanager), name=STAGE_PLUGIN)
 
 
 @hookimpl
 def pipeline_register_probe_strategies(register) -> None:
-    """The built-in strategies, registered as any plugin's would be."""
+    """The built-in strategies, each with its params model (the recipe's ``probe.<key>`` block), registered
+    as any plugin's would be."""
+    from .probes.params import LearnedParams, TiltStepsParams, TwoTiltParams, WobbleParams
 
     def wobble(options):
         from .probes.wobble import WobbleProbe
 
-        return WobbleProbe()
+        return WobbleProbe(options)
 
     def tilt_steps(options):
         from .probes.tilt_steps import TiltStepsProbe
 
-        return TiltStepsProbe()
+        return TiltStepsProbe(options)
 
     def two_tilt(options):
         from .probes.two_tilt import TwoTiltProbe
 
-        return TwoTiltProbe()
+        return TwoTiltProbe(options)
 
     def learned(options):
         from .probes.learned import LearnedProbe
 
-        return LearnedProbe()
+        return LearnedProbe(options)
 
-    register.strategy("wobble", factory=wobble, description="roll the horn once round its rim, position-"
-                      "controlled; θ from the arc where the rim finds no support (about 0.6 s)")
-    register.strategy("tilt_steps", factory=tilt_steps, description="tilt towards each of "
-                      "probe.tilt_steps.directions_deg under force control; θ from the rise pattern (about 1 s)")
-    register.strategy("two_tilt", factory=two_tilt, description="two short tilts into point contact (paper Fig. "
-                      "5 (a), (b)); θ from the contact points P, P' (eq. 1-3)")
-    register.strategy("learned", factory=learned, description="the two tilts through the regressor taught with "
-                      "them (teach --teach protocol=phase2); an uncertain prediction (probe.learned's gate) runs "
-                      "probe.fallback, the wobble")
+    register.strategy("wobble", factory=wobble, params=WobbleParams, description="roll the horn once round its "
+                      "rim, position-controlled; θ from the arc where the rim finds no support (about 0.6 s)")
+    register.strategy("tilt_steps", factory=tilt_steps, params=TiltStepsParams, description="tilt towards each "
+                      "of probe.tilt_steps.directions_deg under force control; θ from the rise pattern (about 1 s)")
+    register.strategy("two_tilt", factory=two_tilt, params=TwoTiltParams, description="two short tilts into "
+                      "point contact (paper Fig. 5 (a), (b)); θ from the contact points P, P' (eq. 1-3)")
+    register.strategy("learned", factory=learned, params=LearnedParams, description="the two tilts of "
+                      "probe.two_tilt through the regressor taught with them (teach --teach protocol=phase2); an "
+                      "uncertain prediction (probe.learned's gate) runs probe.fallback, the wobble")
 
 
 @hookimpl(trylast=True)

@@ -1,6 +1,6 @@
 """``six_phase``: pick each horn per the side rule, insert it in phases I-VI, check and report.
 
-One housing (the variant's side) as before, or a brace's two (``sides: [left, right]``): the horns are
+One housing (default: the variant's side), or a brace's two (``sides: [left, right]``): the horns are
 shared out and the assemblies ordered by :func:`.brace.plan_brace`, each runs with its side's θ model
 (:func:`pipeline_core.artifacts.theta_model_for`) and leaves a record in ``ctx.state.extra["assemblies"]``
 (docs/line.md). A side that cannot be assembled (no housing found) fails with its reason and no motion; the
@@ -9,6 +9,7 @@ others still run; the stage then fails naming the failed side(s).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -18,37 +19,58 @@ from pipeline_core.artifacts import AssemblyResult, PartPoses, theta_model_for
 from pipeline_core.engine import write_atomic
 from pipeline_core.errors import InfrastructureError, StageFailed
 
-from .brace import Assembly, plan_brace, side_rule_turn_deg, yaw_of
+from .brace import Assembly, plan_brace, yaw_of
+from .control_loop import ControlLoop, make_pose, pose_R, tool_down
 from .freemoves import FreeMoves
-from .motion import ControlLoop, make_pose, pose_R, tool_down
 from .params import SixPhaseParams
 from .phases import EZ, PhaseError, Phases
-from .probes.base import ProbeStrategies, check_probe_strategies, installed_strategies
+from .probes.registry import ProbeStrategies
 
 MM = 1e-3
 
 
-def side_rule_rotation_deg(poses: PartPoses, side: str, T_base_housing: np.ndarray, T_base_horn: np.ndarray,
-                           target_deg: float | None) -> float:
-    """Rotation about base z (deg) to apply between pick and place so the bead faces the side.
+@dataclass
+class AssemblyRecord:
+    """One housing's assembly as it goes: :meth:`line_record` is its entry in ``ctx.state.extra["assemblies"]``
+    (docs/line.md), :meth:`section_fields` what it adds to its report section ``ctx.state.extra["assembly"]``.
+    ``result`` is what :meth:`SixPhaseExecutor._assemble` returned (its figures None, ``reason`` why, when
+    the assembly stopped); ``check`` the seat check's figures, also when the check tripped."""
 
-    The matcher's ``gripper_rotation_deg`` wins; otherwise it is computed from the bead's angle in
-    the horn frame and the target direction in the housing frame (left: 180°, right: 0° by default).
-    """
-    if poses.gripper_rotation_deg is not None:
-        return float(poses.gripper_rotation_deg)
-    if poses.horn_dispensing_deg is None:
-        return 0.0
-    return side_rule_turn_deg(poses.horn_dispensing_deg, side, T_base_housing, T_base_horn, target_deg)
+    side: str
+    nest: str | None
+    turn_deg: float
+    result: AssemblyResult
+    pick_start_s: float | None = None
+    seated_s: float | None = None
+    end_s: float | None = None
+    check: dict[str, float] = field(default_factory=dict)
+    free_moves: list[dict] = field(default_factory=list)
+    planning_wall_s: float = 0.0
+
+    def line_record(self) -> dict[str, Any]:
+        r, ph2 = self.result, self.result.meta.get("phase_II") or {}
+        return {"side": self.side, "nest": self.nest, "pick_start_s": self.pick_start_s, "seated_s": self.seated_s,
+                "end_s": self.end_s, "success": r.success, "reason": r.reason, "theta_deg": r.theta_deg,
+                "probe_mode": ph2.get("probe_mode"), "probe_fallback": bool(ph2.get("probe_fallback", False)),
+                "peak_force_n": self.check.get("peak_force_n", r.peak_force_n),
+                "seated_depth_mm": self.check.get("seated_depth_mm", r.seated_depth_mm),
+                "axis_error_deg": self.check.get("axis_error_deg", r.axis_error_deg), "turn_deg": self.turn_deg,
+                "planning_wall_s": self.planning_wall_s, "free_moves": self.free_moves,
+                **({"phase_II": ph2} if ph2 else {})}
+
+    def section_fields(self) -> dict[str, Any]:
+        r = self.result
+        return {"success": r.success, "reason": r.reason, "theta_deg": r.theta_deg,
+                "seated_depth_mm": r.seated_depth_mm, "axis_error_deg": r.axis_error_deg,
+                "peak_force_n": r.peak_force_n, "turn_deg": self.turn_deg, "free_moves": self.free_moves, **r.meta}
 
 
 class SixPhaseExecutor:
     """The phase executor stage (kind phase_executor); built once per run (line mode: once for all braces)."""
 
-    def __init__(self, params: SixPhaseParams, ctx, strategies: ProbeStrategies | None = None):
+    def __init__(self, params: SixPhaseParams, ctx, strategies: ProbeStrategies):
         self.p = params
-        self.strategies = strategies if strategies is not None else installed_strategies()
-        check_probe_strategies(params, self.strategies, ctx)
+        self.strategies = strategies  # those of the plugin manager whose params model validated ``params``
         if params.motion.blend:
             try:
                 import ruckig  # noqa: F401 - the blended free moves need it; say so before anything moves
@@ -75,7 +97,7 @@ class SixPhaseExecutor:
         ctx.state.extra["wait_pose"] = dict(self.wait)
         plan = plan_brace(poses, sides, p.nests_base_mm, p.nest_base_mm, p.dispensing_target_deg,
                           np.asarray(tcp[:3], float) / MM)
-        if len(sides) == 1 and plan[0].reason:  # one housing, as before: nothing to assemble is a failure
+        if len(sides) == 1 and plan[0].reason:  # one housing: nothing to assemble fails the stage
             raise StageFailed(f"six_phase: {plan[0].reason}")
         records: list[dict] = []
         ctx.state.extra["assemblies"] = records
@@ -97,48 +119,36 @@ class SixPhaseExecutor:
         robot = loop.robot
         section: dict = {"side": a.side, "nest": a.nest}
         ctx.state.extra["assembly"] = section
-        rec: dict[str, Any] = {"side": a.side, "nest": a.nest, "pick_start_s": None, "seated_s": None, "end_s": None,
-               "success": False, "reason": a.reason, "theta_deg": None, "probe_mode": None, "probe_fallback": False,
-               "peak_force_n": None, "seated_depth_mm": None, "axis_error_deg": None, "turn_deg": a.turn_deg,
-               "planning_wall_s": 0.0}
-        records.append(rec)
-        result = AssemblyResult(success=False, reason=a.reason)
+        record = AssemblyRecord(a.side, a.nest, a.turn_deg, AssemblyResult(success=False, reason=a.reason))
+        line = record.line_record()
+        records.append(line)
         if a.reason:  # nothing to assemble on this side: no motion
-            rec["end_s"] = float(robot.robot_time_s())
+            record.end_s = float(robot.robot_time_s())
+            line.update(record.line_record())
             section.update({"success": False, "reason": a.reason})
-            return result
+            return record.result
         loop.side = a.side
         phases = Phases(loop, self.p, ctx, self.strategies)
-        n_phases, i_trace, plan_s = len(ctx.state.phases), len(loop.trace.t_s), moves.planning_wall_s
-        n_moves = len(moves.log)
+        n_phases, i_trace = len(ctx.state.phases), len(loop.trace.t_s)
+        plan_s, n_moves = moves.planning_wall_s, len(moves.log)
         try:
-            result = self._assemble(ctx, loop, moves, phases, a, theta_model_for(model, a.side), rec, i_trace)
+            record.result = self._assemble(ctx, loop, moves, phases, a, theta_model_for(model, a.side), record, i_trace)
         except PhaseError as exc:
-            result.reason = str(exc)
+            record.result.reason = str(exc)
             section["failed_phase"] = exc.phase
             ctx.guard.trip("phase_failed", str(exc), loop.last.w if loop.last else None)
         except TimeoutError as exc:
-            result.reason = str(exc)
+            record.result.reason = str(exc)
             ctx.guard.trip("phase_failed", f"{loop.phase}: {exc}", loop.last.w if loop.last else None)
         finally:
             for ph in ctx.state.phases[n_phases:]:
                 ph.setdefault("side", a.side)
-            section.update({
-                "success": result.success, "reason": result.reason, "theta_deg": result.theta_deg,
-                "seated_depth_mm": result.seated_depth_mm, "axis_error_deg": result.axis_error_deg,
-                "peak_force_n": result.peak_force_n, "turn_deg": a.turn_deg, "free_moves": moves.log[n_moves:],
-                **result.meta})
-            chk = section.get("check", {})  # the seat check's figures, also when it tripped
-            ph2 = section.get("phase_II") or {}
-            rec.update({"success": result.success, "reason": result.reason, "theta_deg": result.theta_deg,
-                        "end_s": float(robot.robot_time_s()), "probe_mode": ph2.get("probe_mode"),
-                        "probe_fallback": bool(ph2.get("probe_fallback", False)),
-                        "peak_force_n": chk.get("peak_force_n", result.peak_force_n),
-                        "seated_depth_mm": chk.get("seated_depth_mm", result.seated_depth_mm),
-                        "axis_error_deg": chk.get("axis_error_deg", result.axis_error_deg),
-                        "planning_wall_s": moves.planning_wall_s - plan_s, "free_moves": moves.log[n_moves:],
-                        **({"phase_II": ph2} if ph2 else {})})
-        return result
+            record.end_s = float(robot.robot_time_s())
+            record.free_moves = moves.log[n_moves:]
+            record.planning_wall_s = moves.planning_wall_s - plan_s
+            section.update(record.section_fields())
+            line.update(record.line_record())
+        return record.result
 
     def _finish(self, ctx, loop: ControlLoop, records: list[dict], results: list[AssemblyResult]) -> None:
         """The stage's artifact, metrics (worst over the brace's assemblies) and trace."""
@@ -159,56 +169,81 @@ class SixPhaseExecutor:
         self._write_trace(ctx, loop)
 
     # ------------------------------------------------------------------ the cycle
-    def _assemble(self, ctx, loop: ControlLoop, moves: FreeMoves, ph: Phases, a: Assembly, model, rec: dict,
-                  i_trace: int) -> AssemblyResult:
-        p = self.p
-        robot = loop.robot
+    def _assemble(self, ctx, loop: ControlLoop, moves: FreeMoves, ph: Phases, a: Assembly, model,
+                  record: AssemblyRecord, i_trace: int) -> AssemblyResult:
+        """Pick, transfer, phases I-VI (retried), the seat check, release."""
         assert a.T_housing is not None and a.horn_mm is not None
-        T_h = a.T_housing
-        c = T_h[:3, 3] * MM  # hole opening centre, base (m)
-        horn = a.horn_mm * MM  # horn bottom centre in the nest (m)
         hole_depth = float(ctx.variant.housing.hole_depth_mm)
-        rot_deg = a.turn_deg
+        R_pick, R_place, lift_mm = self._pick(ctx, loop, moves, a, record)
+        R_place = self._transfer(ctx, loop, moves, a, R_pick, R_place, lift_mm, record.pick_start_s)
+        seat, theta, meta = self._insert(loop, ph, model, R_place, hole_depth)
+        ctx.state.cycle_end_s = seat["t_seated_s"]
+        record.seated_s = float(seat["t_seated_s"])
+        depth, axis_err, peak = self._seat_check(ctx, loop, seat, hole_depth, i_trace, record, meta)
+        self._release(ctx, loop)
+        return AssemblyResult(success=True, theta_deg=theta, seated_depth_mm=depth, axis_error_deg=axis_err,
+                              peak_force_n=peak, meta=meta)
+
+    def _pick(self, ctx, loop: ControlLoop, moves: FreeMoves, a: Assembly,
+              record: AssemblyRecord) -> tuple[Rotation, Rotation, float]:
+        """Grasp the horn in its nest. Returns the tool orientations at the pick and at the place (base frame:
+        the side rule's turn applied) and the lift out of the nest (mm)."""
+        p, robot = self.p, loop.robot
+        assert a.T_housing is not None and a.horn_mm is not None
+        c = a.T_housing[:3, 3] * MM  # hole opening centre, base (m)
+        horn = a.horn_mm * MM  # horn bottom centre in the nest (m)
         # pick: any gripper yaw works for a round horn; keep the tool's current yaw, turn by the rule after
         yaw0 = yaw_of(pose_R(robot.getActualTCPPose()).as_matrix() @ np.diag([1.0, -1.0, -1.0]))
         # ... turned on the way to the nest (empty gripper, within the time the other joints need) so the wrist
         # ends the placement nearer its wait angle: no winding up over the braces, a shorter way back
-        yaw0 += moves.pick_yaw_offset(horn, yaw0, np.deg2rad(rot_deg), self.wait["q"][5] if self.wait else None)
+        yaw0 += moves.pick_yaw_offset(horn, yaw0, np.deg2rad(a.turn_deg), self.wait["q"][5] if self.wait else None)
         R_pick = tool_down(yaw0)
-        R_place = tool_down(yaw0 + np.deg2rad(rot_deg))
+        R_place = tool_down(yaw0 + np.deg2rad(a.turn_deg))
         loop.set_task_frame(np.zeros(3), Rotation.identity())  # free moves start in the base frame
-        t0 = robot.robot_time_s()
-        rec["pick_start_s"] = float(t0)
+        record.pick_start_s = float(robot.robot_time_s())
         loop.set_phase("pick")
         robot.setStandardDigitalOut(p.gripper_output, False)
         moves.to_grasp(horn, R_pick)
         robot.setStandardDigitalOut(p.gripper_output, True)
         loop.hold(p.gripper_close_s)
         # lift out of the nest, at least to the transfer height above the housing's top (a level transfer)
-        lift_mm = max(p.lift_mm, (c[2] - horn[2]) / MM + p.transfer_height_mm)
-        t1 = [0.0]
+        return R_pick, R_place, max(p.lift_mm, (c[2] - horn[2]) / MM + p.transfer_height_mm)
+
+    def _transfer(self, ctx, loop: ControlLoop, moves: FreeMoves, a: Assembly, R_pick: Rotation, R_place: Rotation,
+                  lift_mm: float, t_pick_s) -> Rotation:
+        """Lift out of the nest and move over the housing turning the horn by the side rule (blended: the wrist
+        turns while the other joints move), then the short, precise descent to the approach height; tare.
+        From here the task frame is the housing's {H} (z the hole's axis, out of it). Returns the tool
+        orientation to insert with, in {H}."""
+        robot = loop.robot
+        assert a.T_housing is not None and a.horn_mm is not None
+        t_lift = [0.0]
 
         def lifted() -> None:  # the pick ends where the lift point is passed, the transfer starts
-            t1[0] = robot.robot_time_s()
-            ctx.record_phase("pick", t0, t1[0], gripper_rotation_deg=rot_deg)
+            t_lift[0] = robot.robot_time_s()
+            ctx.record_phase("pick", t_pick_s, t_lift[0], gripper_rotation_deg=a.turn_deg)
             loop.set_phase("transfer")
-        # the transfer is planned in the housing frame {H}: z is the hole's axis, out of it
-        R_base_H = Rotation.from_matrix(T_h[:3, :3])
-        loop.set_task_frame(c, R_base_H)
+        R_base_H = Rotation.from_matrix(a.T_housing[:3, :3])
+        loop.set_task_frame(a.T_housing[:3, 3] * MM, R_base_H)
         x_tool = (R_base_H.inv() * R_place).apply([1.0, 0.0, 0.0])
         R_place = tool_down(float(np.arctan2(x_tool[1], x_tool[0])))  # tool z along -z_H, bead kept
-        origin = np.zeros(3)
-        # over the housing turning the horn by the side rule (blended: the wrist turns while the other joints
-        # move), then the short, precise descent to the approach height
-        moves.to_housing(horn, R_pick, lift_mm, R_place, lifted)
+        moves.to_housing(a.horn_mm * MM, R_pick, lift_mm, R_place, lifted)
         loop.tare()  # sensor tared in free space, tool still, right before contact
-        ctx.record_phase("transfer", t1[0], robot.robot_time_s())
+        ctx.record_phase("transfer", t_lift[0], robot.robot_time_s())
+        return R_place
 
+    def _insert(self, loop: ControlLoop, ph: Phases, model, R_place: Rotation,
+                hole_depth: float) -> tuple[dict, float | None, dict]:
+        """Phases I-VI, started again from phase I where the horn is (a fresh position error) after a
+        retryable failure of phase IV/V or a shallow seat, ``max_insert_attempts`` in all. Returns phase VI's
+        seat, phase II's θ (None when phase I found the horn in the hole) and the phases' records (``meta``)."""
+        p = self.p
+        origin = np.zeros(3)  # the hole opening centre in {H}
         meta: dict = {"insert_attempts": 0}
         theta = None
         for attempt in range(p.max_insert_attempts):
             meta["insert_attempts"] = attempt + 1
-            if attempt:  # lift off where the horn is and start again from phase I (a fresh position error)
+            if attempt:  # lift off where the horn is and start again from phase I
                 loop.set_phase("retry")
                 pose = loop.pose()
                 loop.move_to(make_pose([pose[0], pose[1], p.approach_height_mm * MM], R_place), p.grasp_speed_mm_s,
@@ -238,9 +273,14 @@ class SixPhaseExecutor:
             if abs(-seat["pose"][2] / MM - hole_depth) <= p.seat_tol_mm or attempt + 1 >= p.max_insert_attempts:
                 break
             meta.setdefault("retries", []).append(f"shallow seat at {-seat['pose'][2] / MM:.3f} mm")
-        ctx.state.cycle_end_s = seat["t_seated_s"]
-        rec["seated_s"] = float(seat["t_seated_s"])
-        # success check: depth, axes, peak force (all in {H})
+        return seat, theta, meta
+
+    def _seat_check(self, ctx, loop: ControlLoop, seat: dict, hole_depth: float, i_trace: int,
+                    record: AssemblyRecord, meta: dict) -> tuple[float, float, float]:
+        """The success check (in {H}): seated depth, axis error, peak force over this assembly's contact
+        phases. Its figures go to ``record.check`` and the report section first; a failed check stops the
+        robot (seated wrongly while pressing on the part: no blind retract). Returns the three figures."""
+        p = self.p
         depth = float(-seat["pose"][2] / MM)
         R_now = pose_R(seat["pose"])
         axis_err = float(np.rad2deg(np.arccos(np.clip(R_now.apply([0, 0, 1.0]) @ np.array([0, 0, -1.0]), -1, 1))))
@@ -251,32 +291,30 @@ class SixPhaseExecutor:
         fnorm = np.convolve(fnorm, np.ones(k) / k, mode="valid") if len(fnorm) >= k else fnorm
         peak = float(np.max(fnorm))
         meta["peak_force_phase"] = loop.trace.phase[i0 + int(np.argmax(fnorm))]
-        ok_depth = abs(depth - hole_depth) <= p.seat_tol_mm
-        ok_axis = axis_err <= p.align_tol_deg
-        ok_peak = peak <= p.peak_force_limit_n
         reasons = []
-        if not ok_depth:
+        if not abs(depth - hole_depth) <= p.seat_tol_mm:
             reasons.append(f"seated depth {depth:.3f} mm, expected {hole_depth} ± {p.seat_tol_mm} mm")
-        if not ok_axis:
+        if not axis_err <= p.align_tol_deg:
             reasons.append(f"axis error {axis_err:.2f}°")
-        if not ok_peak:
+        if not peak <= p.peak_force_limit_n:
             reasons.append(f"peak force {peak:.1f} N > {p.peak_force_limit_n} N")
-        ctx.state.extra["assembly"]["check"] = {"seated_depth_mm": depth, "axis_error_deg": axis_err,
-                                                "peak_force_n": peak}  # the report's figures if the check trips
+        record.check = {"seated_depth_mm": depth, "axis_error_deg": axis_err, "peak_force_n": peak}
+        ctx.state.extra["assembly"]["check"] = record.check  # the report's figures if the check trips
         if reasons:
-            # seated wrongly while pressing on the part: stop, do not retract blindly
             loop.guard.trip("seat_check", "; ".join(reasons), loop.last.w if loop.last else None)
-        # release and retract
+        return depth, axis_err, peak
+
+    def _release(self, ctx, loop: ControlLoop) -> None:
+        """Open the gripper and retract ``retract_mm`` along the hole's axis."""
+        p, robot = self.p, loop.robot
         loop.set_phase("release")
-        t2 = robot.robot_time_s()
+        t0 = robot.robot_time_s()
         robot.setStandardDigitalOut(p.gripper_output, False)
         loop.hold(p.gripper_close_s)
         pose = loop.pose()
         loop.move_to(make_pose(np.asarray(pose[:3]) + EZ * p.retract_mm * MM, pose_R(pose)),
                      p.grasp_speed_mm_s * 2, tol_mm=0.3, tol_deg=0.5)
-        ctx.record_phase("release", t2, robot.robot_time_s())
-        return AssemblyResult(success=True, theta_deg=theta, seated_depth_mm=depth, axis_error_deg=axis_err,
-                              peak_force_n=peak, meta=meta)
+        ctx.record_phase("release", t0, robot.robot_time_s())
 
     # ------------------------------------------------------------------ outputs
     def _write_trace(self, ctx, loop: ControlLoop) -> None:
@@ -284,4 +322,4 @@ class SixPhaseExecutor:
         ctx.state.extra.setdefault("assembly", {})["trace_file"] = self.p.trace_file
 
 
-__all__ = ["SixPhaseExecutor", "side_rule_rotation_deg"]
+__all__ = ["AssemblyRecord", "SixPhaseExecutor"]

@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .motion import ControlLoop, make_pose, tool_down
+from .control_loop import ControlLoop, make_pose, tool_down
 from .params import SixPhaseParams
 from .primitives import pose_above
 from .trajectory import Waypoint, plan
@@ -203,7 +203,7 @@ def return_to_wait(ctx) -> None:
     """After a cycle's last release: back to the wait pose the executor left in ``extra["wait_pose"]`` (where
     the run's first assembly started), under the guard; ``extra["return_to_wait"]`` and the phase ``return``
     record it. Nothing without a wait pose, a guard, or ``motion.return_to_wait``; nothing after a trip."""
-    from .motion import ControlLoop
+    from .control_loop import ControlLoop
 
     wait = ctx.state.extra.get("wait_pose")
     p = six_phase_params(ctx)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from pipeline_core import hookspec
 
 if TYPE_CHECKING:
-    from .probes.base import ProbeRegister
+    from .probes.registry import ProbeRegister
 
 
 @hookspec
@@ -19,9 +19,10 @@ def pipeline_register_probe_strategies(register: ProbeRegister) -> None:
     """Register phase II probe strategies: ``register.strategy(key, factory=..., params=None, description="")``.
 
     ``factory(options)`` returns an object with ``probe(motion, R_flat, tilt_deg, attempt) ->
-    ContactEstimate`` (:class:`earphone_plugins.assembly.probes.base.ProbeStrategy`); ``options`` is the
-    recipe's ``stages.<executor>.params.probe.options`` validated against ``params`` (a pydantic model, or
-    None). A recipe chooses a strategy by its key, ``probe.mode`` (or ``probe.fallback``); a key registered
-    twice is an error naming both plugins. Called once per plugin manager, when the stages are registered
-    (so a recipe's ``probe.mode`` is checked at validation). Returns nothing.
+    ContactEstimate`` (:class:`earphone_plugins.assembly.probes.contract.ProbeStrategy`); ``options`` is the
+    recipe's block ``stages.<executor>.params.probe.<key>`` validated against ``params`` (a pydantic model; its
+    defaults when the recipe sets no block), or None for a strategy registered without ``params``. A recipe
+    chooses a strategy by its key, ``probe.mode`` (or ``probe.fallback``); a key registered twice is an error
+    naming both plugins. Called once per plugin manager, when the stages are registered (so a recipe's
+    ``probe.mode`` and its strategy blocks are checked at validation). Returns nothing.
     """

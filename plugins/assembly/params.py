@@ -149,7 +149,8 @@ class SixPhaseParams(StrictModel):
     phase_timeout_s: float = Field(0.8, gt=0, le=30, description="timeout of each contact phase")
     # --- phase II (the probes: the `probe:` block; the fusion of the contact and the regressor: below)
     probe: PhaseIIProbe = Field(default_factory=PhaseIIProbe, description="phase II's probing: the taught "
-                                "contact (shared with `pipeline teach`), the strategy and its parameters")
+                                "contact (shared with `pipeline teach`), the strategy and its parameters "
+                                "(probe.<key>: each registered strategy's block)")
     track_gain_1_s: float = Field(40.0, gt=0, le=200, description="feedback gain of position-controlled "
                                   "trajectories (1/s) on top of their feed-forward velocity")
     theta_std_unknown_deg: float = Field(20.0, gt=0, le=180, description="std assumed for a regressor that gives "
@@ -236,40 +237,3 @@ class SixPhaseParams(StrictModel):
             raise ValueError(f"sides: {self.sides} names a side twice (each housing is assembled once)")
         return self
 
-
-def params_for(pm) -> type[SixPhaseParams]:
-    """:class:`SixPhaseParams` whose ``probe.mode``/``probe.fallback`` must name a probe strategy registered
-    on the plugin manager ``pm`` (``probe.options`` must suit it), checked at recipe validation: an
-    unknown key is an error at its own line with the closest registered key. The models keep their names
-    (the recipe schema and docs are the same)."""
-    from pydantic import ValidationInfo, create_model, field_validator
-
-    from .probes.base import strategies_of
-
-    def registered(cls, value, info: ValidationInfo):
-        if value is None:
-            return value
-        strategies = strategies_of(pm)
-        try:
-            info_ = strategies.info(value, info.field_name or "probe.mode")
-        except KeyError as exc:
-            raise ValueError(exc.args[0].split(": ", 1)[1]) from None
-        return info_.key
-
-    def options_fit(cls, value, info: ValidationInfo):
-        mode = info.data.get("mode")
-        if isinstance(mode, str):
-            try:
-                strategies_of(pm).check_options(mode, value)
-            except (KeyError, ValueError) as exc:
-                raise ValueError(str(exc.args[0])) from None
-        return value
-
-    probe = create_model(
-        "PhaseIIProbe", __base__=PhaseIIProbe, __module__=PhaseIIProbe.__module__, __doc__=PhaseIIProbe.__doc__,
-        __validators__={"registered": field_validator("mode", "fallback")(registered),
-                        "options_fit": field_validator("options")(options_fit)})
-    field = SixPhaseParams.model_fields["probe"]
-    return create_model("SixPhaseParams", __base__=SixPhaseParams, __module__=SixPhaseParams.__module__,
-                        __doc__=SixPhaseParams.__doc__,
-                        probe=(probe, Field(default_factory=probe, description=field.description)))

@@ -12,15 +12,19 @@ through a registered probe strategy (:mod:`.probes`) and fuses θ with :func:`.f
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .control_loop import ControlLoop, Sample, make_pose, pose_R
 from .fusion import FusionLimits, combine_predictions, fuse_theta, gate_theta
-from .motion import ControlLoop, Sample, make_pose, pose_R
 from .params import SixPhaseParams
-from .primitives import EZ, XY, XY_RXRY, XYZ, Z_ONLY, Motion, PhaseError, axial_force_n, cop_offset_mm, pose_above
-from .probes.base import ContactEstimate, ProbeStrategies, ProbeStrategy, installed_strategies
+from .primitives import EZ, XY, XY_RXRY, XYZ, Z_ONLY, PhaseError, Primitives, axial_force_n, cop_offset_mm, pose_above
+from .probes.contract import ContactEstimate, ProbeStrategy
+
+if TYPE_CHECKING:
+    from .probes.registry import ProbeStrategies
 
 
 @dataclass
@@ -42,13 +46,13 @@ def taught_on_probes(model) -> bool:
 
 class Phases:
     """Runs the phases on a :class:`ControlLoop`; records each into ``ctx.record_phase``. ``strategies``:
-    the probe strategies phase II chooses from by ``probe.mode`` (default: the installed plugins')."""
+    the probe strategies phase II chooses from by ``probe.mode`` (those of the plugin manager whose
+    ``six_phase`` params model validated ``params``)."""
 
-    def __init__(self, loop: ControlLoop, params: SixPhaseParams, ctx, strategies: ProbeStrategies | None = None):
+    def __init__(self, loop: ControlLoop, params: SixPhaseParams, ctx, strategies: ProbeStrategies):
         self.loop = loop
-        self.m = Motion(loop, params, ctx)
+        self.m = Primitives(loop, params, ctx)
         self.ctx = ctx
-        self.logs: list[PhaseLog] = []
         self.strategies = strategies
         self._built: dict[str, ProbeStrategy] = {}
 
@@ -56,18 +60,11 @@ class Phases:
     def p(self) -> SixPhaseParams:
         return self.m.p
 
-    @p.setter
-    def p(self, params: SixPhaseParams) -> None:
-        self.m.p = params
-        self._built.clear()
-
     # ---------------------------------------------------------------- helpers
     def _begin(self, name: str) -> PhaseLog:
         self.loop.set_phase(name)
         self.loop.adm.reset()
-        log = PhaseLog(name, self.loop.robot.robot_time_s())
-        self.logs.append(log)
-        return log
+        return PhaseLog(name, self.loop.robot.robot_time_s())
 
     def _end(self, log: PhaseLog, **info) -> None:
         log.end_s = self.loop.robot.robot_time_s()
@@ -119,15 +116,11 @@ class Phases:
         self.m.phase_I = {**info, "z_contact_m": float(s.pose[2]), "wrench": w_mean}  # for the probe strategies
         return dict(self.m.phase_I)
 
-
-
     # ---------------------------------------------------------------- phase II
     def strategy(self, key: str) -> ProbeStrategy:
-        """The probe strategy ``key`` (built once per phases object, with ``probe.options``)."""
+        """The probe strategy ``key`` (built once per phases object, with its block ``probe.<key>``)."""
         if key not in self._built:
-            if self.strategies is None:
-                self.strategies = installed_strategies()
-            self._built[key] = self.strategies.build(key, self.p.probe.options)
+            self._built[key] = self.strategies.build(key, self.p.probe)
         return self._built[key]
 
     def _predict(self, model, W_phi: np.ndarray) -> tuple[float, float]:
@@ -162,9 +155,7 @@ class Phases:
         """Before another strategy probes: if the horn drifted more than ``min_drift_mm`` across the face from
         where phase I left it (``start_pose``, in {T}; a probe that rocks the horn lets it drift, towards the
         hole), lift ``hover_mm`` off the face and go back over that point; then down onto the face again,
-        force-held at the phase I force. Returns the drift (mm)."""
-        from .probes.wobble import reseat
-
+        force-held at the phase I force for ``probe.reseat_settle_s``. Returns the drift (mm)."""
         p, loop = self.p, self.loop
         here = np.asarray(loop.pose()[:3], float)
         start = np.asarray(start_pose[:3], float)
@@ -174,7 +165,7 @@ class Phases:
             lift = EZ * p.hover_mm / 1000.0
             loop.move_to(make_pose(here + lift, R), p.grasp_speed_mm_s, tol_mm=0.03, tol_deg=0.05)
             loop.move_to(make_pose(start + lift, R), p.grasp_speed_mm_s, tol_mm=0.02, tol_deg=0.05)
-        reseat(self.m, R)
+        self.m.reseat(R, p.probe.reseat_settle_s)
         return drift_mm
 
     def estimate_theta(self, model) -> dict:

@@ -1,7 +1,7 @@
-"""Motion primitives of the contact phases, on a :class:`~.motion.ControlLoop`: force-mode commands,
+"""Motion primitives of the contact phases, on a :class:`~.control_loop.ControlLoop`: force-mode commands,
 guarded rotations (about the TCP or a pivot), and the point contact of a probe (Fig. 6).
 
-:class:`Motion` is what the phases and the phase II probe strategies move the robot with; it holds
+:class:`Primitives` is what the phases and the phase II probe strategies move the robot with; it holds
 no phase logic. Geometry in the loop's task frame {T} (the housing frame during the insertion).
 """
 
@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .motion import ControlLoop, Sample, make_pose, pose_R
+from .control_loop import ControlLoop, Sample, make_pose, pose_R
 from .params import SixPhaseParams
 
 EZ = np.array([0.0, 0.0, 1.0])
@@ -56,7 +56,7 @@ def tilt_axis_tool(psi_deg: float) -> np.ndarray:
     return np.array([np.sin(psi), -np.cos(psi), 0.0])
 
 
-class Motion:
+class Primitives:
     """Force-mode commands, rotations and point contacts on ``loop`` with the executor's ``params``.
 
     ``ctx`` is the run context (the horn's radius comes from its variant). After :meth:`point_contact`,
@@ -208,6 +208,19 @@ class Motion:
         self.last_probe_z_mm = float(np.mean([s.pose[2] for s in samples]) * 1000.0)
         return W, P
 
+    def reseat(self, R_flat: Rotation, settle_s: float) -> None:
+        """Back flat on the face at the phase I force (``contact_force_n``), found again if the last probe
+        left it, then held for ``settle_s``."""
+        p = self.p
+        w_d = np.array([0, 0, p.contact_force_n, 0, 0, 0])
+        self.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.05, settle_s=0.03)
+        hold = self.force_mode(np.zeros(6), w_d, Z_ONLY)
+        for _ in range(self.max_cycles()):  # seek the face again (the last probe may have left it)
+            if axial_force_n(self.loop.cycle(hold)) >= p.contact_force_n:
+                break
+        for _ in range(self.cycles(settle_s, minimum=2)):
+            self.loop.cycle(hold)
+
     def flat(self, R_flat: Rotation, tol_deg: float = 0.1, settle_s: float = 0.03, pivot: bool = False) -> float:
         """Back to ``R_flat`` holding the probe force (about the last point contact's pivot if ``pivot``)."""
         w_d = np.array([0, 0, self.p.probe.force_n, 0, 0, 0])
@@ -215,5 +228,5 @@ class Motion:
                               settle_s=settle_s, pivot_m=self.pivot_m if pivot else None)
 
 
-__all__ = ["EZ", "XY", "XYZ", "XY_RXRY", "Z_ONLY", "Motion", "PhaseError", "axial_force_n", "cop_offset_mm",
+__all__ = ["EZ", "XY", "XYZ", "XY_RXRY", "Z_ONLY", "Primitives", "PhaseError", "axial_force_n", "cop_offset_mm",
            "pose_above", "tilt_axis_tool"]

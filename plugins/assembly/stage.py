@@ -1,44 +1,91 @@
 """Registration of the ``six_phase`` stage, per plugin manager (light: no executor import until it runs).
 
-Called from the per-manager :class:`~.probes.base.StrategiesPlugin`: the stage's params model checks
-``probe.mode`` against that manager's probe strategies at recipe validation, and its factory hands them
-to the executor.
+:class:`SixPhaseStage` is added to each plugin manager by the assembly plugin's ``pipeline_addhooks``:
+the stage's params model (:func:`params_for`) knows that manager's probe strategies, so a recipe's
+``probe.mode``, ``probe.fallback`` and every strategy's block ``probe.<key>`` are checked once, at recipe
+validation, and its factory hands the strategies to the executor.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
+from pydantic import Field, ValidationInfo, create_model, field_validator
+
+from pipeline_core import hookimpl
 from pipeline_core.plugins import provider_label
 
-from .params import params_for
+from .params import SixPhaseParams
+from .probes.params import PhaseIIProbe
+from .probes.registry import ProbeStrategies, strategies_of
+
+#: name under which the per-manager stage plugin is registered with the plugin manager
+STAGE_PLUGIN = "assembly.six_phase"
 
 
-def register_six_phase(register, pm) -> None:
-    """Register ``phase_executor/six_phase`` with ``register``, its strategies those of ``pm``."""
-    from .probes.base import strategies_of
+def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
+    """:class:`SixPhaseParams` for the probe ``strategies`` of one plugin manager: ``probe.mode`` and
+    ``probe.fallback`` must name one of them (an unknown key is an error at its own line with the closest
+    key), and ``probe`` has one block per strategy with a params model, named by its key (``probe.wobble``,
+    a plugin's ``probe.<key>``), checked against that model. The models keep their names (the recipe schema
+    and docs are the same)."""
 
-    def factory(params, ctx):
-        from .executor import SixPhaseExecutor
+    def registered(cls, value, info: ValidationInfo):
+        if value is None:
+            return value
+        try:
+            return strategies.info(value).key
+        except KeyError as exc:
+            raise ValueError(exc.args[0]) from None
 
-        return SixPhaseExecutor(params, ctx, strategies_of(pm))
+    blocks: dict[str, Any] = {key: (info.params, Field(default_factory=info.params, description=info.description))
+              for key, info in strategies.infos.items() if info.params is not None}
+    probe = create_model(
+        "PhaseIIProbe", __base__=PhaseIIProbe, __module__=PhaseIIProbe.__module__, __doc__=PhaseIIProbe.__doc__,
+        __validators__={"registered": field_validator("mode", "fallback")(registered)}, **blocks)
+    field = SixPhaseParams.model_fields["probe"]
+    return create_model("SixPhaseParams", __base__=SixPhaseParams, __module__=SixPhaseParams.__module__,
+                        __doc__=SixPhaseParams.__doc__,
+                        probe=(probe, Field(default_factory=probe, description=field.description)))
 
-    asked = register.provider
-    register.provider = provider_label("assembly", None)  # the stage is the assembly plugin's
-    try:
-        register.stage(
-            "phase_executor",
-            "six_phase",
-            factory=factory,
-            params=params_for(pm),
-            consumes=("poses", "theta_model"),
-            produces=("assembly",),
-            needs_backends=("robot", "ft_sensor"),
-            metrics=[("peak_force_n", "N", "lower", "peak contact force, moving mean over peak_force_window_s "
-                      "(a run stopped before the seat check: the largest |F| axis seen)"),
-                     ("seated_depth_mm", "mm", "target", "depth of the horn's bottom below the hole's opening"),
-                     ("axis_error_deg", "deg", "lower", "angle between the horn's and the hole's axes when seated")],
-            description="Pick per the side rule (blended, time-optimal free moves), then phases I-VI (approach, θ "
-            "from the regressor, tilt δ, slide to the inside face, align, push) under admittance control and the "
-            "guard; checks and reports; one housing or a brace's two (sides).",
-        )
-    finally:
-        register.provider = asked
+
+class SixPhaseStage:
+    """Registers ``phase_executor/six_phase`` for the plugin manager ``pm``, with its probe strategies."""
+
+    def __init__(self, pm) -> None:
+        self._pm = pm
+
+    @hookimpl
+    def pipeline_register_stages(self, register) -> None:
+        strategies = strategies_of(self._pm)  # collected now: a key registered twice fails the load
+
+        def factory(params, ctx):
+            from .executor import SixPhaseExecutor
+
+            return SixPhaseExecutor(params, ctx, strategies)
+
+        asked = register.provider
+        register.provider = provider_label("assembly", None)  # the stage is the assembly plugin's
+        try:
+            register.stage(
+                "phase_executor",
+                "six_phase",
+                factory=factory,
+                params=params_for(strategies),
+                consumes=("poses", "theta_model"),
+                produces=("assembly",),
+                needs_backends=("robot", "ft_sensor"),
+                metrics=[("peak_force_n", "N", "lower", "peak contact force, moving mean over peak_force_window_s "
+                          "(a run stopped before the seat check: the largest |F| axis seen)"),
+                         ("seated_depth_mm", "mm", "target", "depth of the horn's bottom below the hole's opening"),
+                         ("axis_error_deg", "deg", "lower", "angle between the horn's and the hole's axes when "
+                          "seated")],
+                description="Pick per the side rule (blended, time-optimal free moves), then phases I-VI "
+                "(approach, θ from the regressor, tilt δ, slide to the inside face, align, push) under admittance "
+                "control and the guard; checks and reports; one housing or a brace's two (sides).",
+            )
+        finally:
+            register.provider = asked
+
+
+__all__ = ["STAGE_PLUGIN", "SixPhaseStage", "params_for"]

@@ -133,8 +133,10 @@ def executor_params(loaded):
 def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachParams, out_dir: Path, progress=None):
     """:func:`.teach_phase2.teach_phase2` on the cell: the executor's control loop (under ``guard``) and
     phases with the recipe's executor parameters, the horn already gripped."""
-    from earphone_plugins.assembly.motion import ControlLoop
+    from earphone_plugins.assembly.control_loop import ControlLoop
     from earphone_plugins.assembly.phases import Phases
+    from earphone_plugins.assembly.probes.registry import strategies_of
+    from pipeline_core.plugins import get_plugins
 
     from .teach_phase2 import teach_phase2
 
@@ -143,7 +145,8 @@ def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachPara
     ctx.guard = guard
     loop = ControlLoop(ctx, guard, params)
     hole_depth = float(loaded.recipe.variant.housing.hole_depth_mm)
-    return teach_phase2(Phases(loop, params, ctx), T_base_H, p, hole_depth, progress=progress)
+    phases = Phases(loop, params, ctx, strategies_of(get_plugins().pm))  # the plugin set that loaded the recipe
+    return teach_phase2(phases, T_base_H, p, hole_depth, progress=progress)
 
 
 def run_teach(loaded, p: TeachParams, out: Path, stack: contextlib.ExitStack, *, mode: str = "auto",

@@ -60,7 +60,7 @@ def teach_phase2(phases, T_base_H: np.ndarray, p: TeachParams, hole_depth_mm: fl
     on the cell's guarded control loop, with the recipe's executor parameters). Returns the result (rows:
     one per probe wrench) and, per taught point, its record (``point``, ``phi_deg``, ``theta_deg``, the
     ``probes`` list, phase I's ``cop_offset_mm``, the contact estimate)."""
-    from earphone_plugins.assembly.motion import make_pose, pose_R
+    from earphone_plugins.assembly.control_loop import make_pose, pose_R
     from earphone_plugins.assembly.primitives import PhaseError, pose_above
 
     loop, ep = phases.loop, phases.p

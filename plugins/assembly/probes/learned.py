@@ -1,4 +1,4 @@
-"""``mode: learned``: phase II from the learning (issue 14, decision 5), the wobble only as its fallback.
+"""``mode: learned``: phase II from the learning, the wobble only as its fallback.
 
 The horn makes the two short tilts of ``mode: two_tilt`` (:func:`.two_tilt.two_tilts`: the first tilt's
 side from the phase I centre of pressure, the second from the first's contact), and the recipe's regressor
@@ -19,15 +19,16 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..fusion import GateLimits
-from ..primitives import Motion
-from .base import ContactEstimate
+from ..primitives import Primitives
+from .contract import ContactEstimate, options_block
+from .params import LearnedParams, TwoTiltParams
 from .two_tilt import contact_estimate, turn_wrench_z, two_tilts
 
 
-def tool_wrench(m: Motion, W_sensor: np.ndarray) -> np.ndarray:
-    """A probe wrench of :meth:`~..primitives.Motion.point_contact` (sensor axes, torque about the taught
+def tool_wrench(m: Primitives, W_sensor: np.ndarray) -> np.ndarray:
+    """A probe wrench of :meth:`~..primitives.Primitives.point_contact` (sensor axes, torque about the taught
     point) back in the tool axes with its torque about the TCP, the horn's bottom centre: the inverse of
-    :meth:`~..primitives.Motion.to_sensor`."""
+    :meth:`~..primitives.Primitives.to_sensor`."""
     w = np.asarray(W_sensor, float)
     if m.p.sensor_yaw_deg:
         R = m.loop.R_tool_sensor
@@ -37,7 +38,7 @@ def tool_wrench(m: Motion, W_sensor: np.ndarray) -> np.ndarray:
     return np.concatenate([w[:3], w[3:] + np.cross(ref, w[:3])])
 
 
-def tilt_frame_rows(m: Motion, t: dict) -> tuple[np.ndarray, np.ndarray]:
+def tilt_frame_rows(m: Primitives, t: dict) -> tuple[np.ndarray, np.ndarray]:
     """The regressor's rows of two tilts ``t`` (:func:`.two_tilt.two_tilts`): each tilt's wrench in the
     tool axes turned about z by its side ψ (x towards the side the rim went down), torque about the horn's
     bottom centre; and the ψ of each (deg), by which the prediction is turned back into the tool frame. The
@@ -48,13 +49,17 @@ def tilt_frame_rows(m: Motion, t: dict) -> tuple[np.ndarray, np.ndarray]:
 
 
 class LearnedProbe:
-    """Two tilts; the regressor is asked about each tilt's wrench (:func:`tilt_frame_rows`); the gate of
-    ``probe.learned``."""
+    """Two tilts (``probe.two_tilt``); the regressor is asked about each tilt's wrench (:func:`tilt_frame_rows`);
+    the gate of ``options``, the ``probe.learned`` block."""
 
-    def probe(self, m: Motion, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
-        t = two_tilts(m, R_flat, tilt_deg)
-        c = contact_estimate(m, t)
-        lp = m.p.probe.learned
+    def __init__(self, options: LearnedParams | None = None) -> None:
+        self.options = options or LearnedParams()
+
+    def probe(self, m: Primitives, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
+        tt = options_block(m.p.probe, "two_tilt", TwoTiltParams)
+        t = two_tilts(m, R_flat, tilt_deg, tt)
+        c = contact_estimate(m, t, tt)
+        lp = self.options
         c.regressor_rows, c.regressor_offsets_deg = tilt_frame_rows(m, t)
         c.gate = GateLimits(lp.regressor_std_max_deg, lp.contact_agree_max_deg, lp.probes_agree_max_deg)
         return c

@@ -1,15 +1,19 @@
-"""The ``probe:`` block of the ``six_phase`` executor: phase II's contact probing.
+"""The ``probe:`` block of the ``six_phase`` executor (phase II's contact probing) and the params models
+of the built-in probe strategies.
 
 :class:`~earphone_plugins.parts.probe.ProbeParams` (``tilt_deg``, ``force_n``) is the contact as taught,
-the very model ``pipeline teach`` nests as its own ``probe:`` block; the rest says how phase II probes
-and which strategy (``mode``, a key of the probe-strategy registry) does it.
+the very model ``pipeline teach`` nests as its own ``probe:`` block; :class:`PhaseIIProbe` adds how phase
+II probes and which strategy (``mode``, a key of the probe-strategy registry) does it. Each strategy's own
+parameters are the block named by its key (``probe.wobble``, ``probe.<key>`` of a plugin's strategy):
+the strategies register their models (``WobbleParams``, ...) with the registry, and the executor's params
+model of a plugin manager has one block per registered model (:func:`~earphone_plugins.assembly.stage.params_for`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from earphone_plugins.parts.probe import ProbeParams
 from pipeline_core.variant import StrictModel
@@ -117,7 +121,7 @@ MOVED_FROM_FLAT = {
     "reseat_settle_s": "probe.wobble.reseat_settle_s",
     **{f"wobble_{k}": f"probe.wobble.{k}" for k in WobbleParams.model_fields if k != "reseat_settle_s"},
 }
-"""Keys of ``six_phase`` before the probe block (schema of 2026-12): old flat key -> its new place."""
+"""Flat keys of ``six_phase`` that now live in the probe block: old flat key -> its place there."""
 
 
 class PhaseIIProbe(ProbeParams):
@@ -143,12 +147,16 @@ class PhaseIIProbe(ProbeParams):
                                     "(a slow loop, 125 Hz: 40 ms; at 500 Hz settle_s's 10 periods are more)")
     min_average_periods: int = Field(3, ge=1, le=100, description="average_s is at least this many control periods "
                                      "(125 Hz: 24 ms; at 500 Hz average_s's 5 periods are more)")
-    wobble: WobbleParams = Field(default_factory=WobbleParams)
-    tilt_steps: TiltStepsParams = Field(default_factory=TiltStepsParams)
-    two_tilt: TwoTiltParams = Field(default_factory=TwoTiltParams)
-    learned: LearnedParams = Field(default_factory=LearnedParams)
-    options: dict[str, Any] = Field(default_factory=dict, description="parameters of a strategy another plugin "
-                                    "registers, checked against its own model when the executor is built")
+    reseat_settle_s: float = Field(0.06, ge=0, le=1, description="before another strategy probes (fallback): "
+                                   "force-held flat contact at the phase I force")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_options(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "options" in data:
+            raise ValueError("probe.options: a strategy's parameters are the block named by its key, "
+                             f"probe.{data.get('mode') or '<mode>'}")
+        return data
 
 
 __all__ = ["MOVED_FROM_FLAT", "LearnedParams", "PhaseIIProbe", "TiltStepsParams", "TwoTiltParams", "WobbleParams"]

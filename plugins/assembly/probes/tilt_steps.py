@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..primitives import Motion
-from .base import ContactEstimate
+from ..primitives import Primitives
+from .contract import ContactEstimate
+from .params import TiltStepsParams
 
 
 def jackknife_phase_std_deg(z: np.ndarray, psi: np.ndarray) -> float:
@@ -26,10 +27,14 @@ def jackknife_phase_std_deg(z: np.ndarray, psi: np.ndarray) -> float:
 
 class TiltStepsProbe:
     """The rise z(ψ) is symmetric about φ, the side where the rim rests: its first harmonic gives φ, and
-    θ_contact = φ + 180°, the std from a jackknife over the directions; then the φ probe for W_φ."""
+    θ_contact = φ + 180°, the std from a jackknife over the directions; then the φ probe for W_φ.
+    ``options``: the ``probe.tilt_steps`` block."""
 
-    def probe(self, m: Motion, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
-        p, ts = m.p, m.p.probe.tilt_steps
+    def __init__(self, options: TiltStepsParams | None = None) -> None:
+        self.options = options or TiltStepsParams()
+
+    def probe(self, m: Primitives, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
+        p, ts = m.p, self.options
         loop = m.loop
         psi = np.deg2rad(np.asarray(ts.directions_deg, float))
         zs = [0.0] * len(psi)

@@ -38,9 +38,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..motion import pose_R
-from ..primitives import Z_ONLY, Motion
-from .base import ContactEstimate
+from ..control_loop import pose_R
+from ..primitives import Z_ONLY, Primitives
+from .contract import ContactEstimate
+from .params import TwoTiltParams
 
 
 def wrap_deg(a: float) -> float:
@@ -94,12 +95,11 @@ def turn_wrench_z(W: np.ndarray, angle_deg: float) -> np.ndarray:
     return np.concatenate([R.apply(W[:3]), R.apply(W[3:])])
 
 
-def two_tilts(m: Motion, R_flat: Rotation, tilt_deg: float) -> dict:
+def two_tilts(m: Primitives, R_flat: Rotation, tilt_deg: float, tt: TwoTiltParams) -> dict:
     """The two tilts of the module docstring (steps 1-2), the motions only: each a point contact about an
     axis in the tool's xy plane, back flat after it. Returns the first guess (``theta0``, ``guess``: whether
     the phase I centre of pressure gave it, ``cop_tool``), per tilt its side ``psi``, wrench ``W`` (sensor
     frame, as taught) and contact point ``P`` (mm), and ``probes``: one record per tilt (what teach repeats)."""
-    tt = m.p.probe.two_tilt
     cop_T = np.asarray(m.phase_I.get("cop_offset_mm", [np.nan, np.nan]), float)
     cop_tool = R_flat.inv().apply([cop_T[0], cop_T[1], 0.0])[:2] if np.all(np.isfinite(cop_T)) else cop_T
     r_cop = float(np.linalg.norm(cop_tool))
@@ -157,10 +157,10 @@ def two_tilts(m: Motion, R_flat: Rotation, tilt_deg: float) -> dict:
             "P": (P_a, P_b), "probes": probes, "radius_mm": radius_mm, "sank_mm": sank[0] if sank else None}
 
 
-def contact_estimate(m: Motion, t: dict) -> ContactEstimate:
+def contact_estimate(m: Primitives, t: dict, tt: TwoTiltParams) -> ContactEstimate:
     """θ_contact from the two tilts ``t`` (:func:`two_tilts`; step 3 of the module docstring), W_φ and the
     report's figures."""
-    p, tt = m.p, m.p.probe.two_tilt
+    p = m.p
     (psi_a, psi_b), (W_a, W_b), (P_a, P_b) = t["psi"], t["W"], t["P"]
     finite = all(np.all(np.isfinite(x)) for x in (W_a, W_b, P_a, P_b))
     if t.get("sank_mm") is not None:
@@ -187,10 +187,14 @@ def contact_estimate(m: Motion, t: dict) -> ContactEstimate:
 
 
 class TwoTiltProbe:
-    """Two point contacts (module docstring); at most two tilts, each about an axis in the tool's xy plane."""
+    """Two point contacts (module docstring); at most two tilts, each about an axis in the tool's xy plane.
+    ``options``: the ``probe.two_tilt`` block."""
 
-    def probe(self, m: Motion, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
-        return contact_estimate(m, two_tilts(m, R_flat, tilt_deg))
+    def __init__(self, options: TwoTiltParams | None = None) -> None:
+        self.options = options or TwoTiltParams()
+
+    def probe(self, m: Primitives, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
+        return contact_estimate(m, two_tilts(m, R_flat, tilt_deg, self.options), self.options)
 
 
 __all__ = ["TwoTiltProbe", "bisector_deg", "contact_angle_deg", "contact_estimate", "theta_from_tilts", "turn_wrench_z",

@@ -6,21 +6,26 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..motion import Sample, pose_R
-from ..primitives import Z_ONLY, Motion, axial_force_n
-from .base import ContactEstimate
+from ..control_loop import Sample, pose_R
+from ..primitives import Primitives, axial_force_n
+from .contract import ContactEstimate
+from .params import WobbleParams
 
 
-def wobble(m: Motion, R_flat: Rotation, tilt_deg: float, psi0_deg: float = 0.0) -> dict:
+def wobble(m: Primitives, R_flat: Rotation, tilt_deg: float, wp: WobbleParams | None = None,
+           psi0_deg: float = 0.0) -> dict:
     """Roll the horn once round its rim: tilted by ``tilt_deg`` towards a side ψ that turns through a full
     circle, the lowest rim point held ``wobble.press_mm`` into the contact height of phase I, all axes
     position-controlled (a stiff part answers in the same cycle: no force loop to settle) except across
-    the hole's axis, where it follows the contact force (admittance). Where the rim at ψ rests on the
+    the hole's axis, where it follows the contact force through the loop's admittance damping (scaled for
+    the control rate, ``contact_reference_rate_hz``). Where the rim at ψ rests on the
     housing face the axial force stays, where it is over the hole the horn loses contact. ψ is taken from
     the MEASURED orientation of each sample, so the robot's tracking lag does not bias it. Returns the
-    samples (``psi`` rad, ``fz`` N, ``w_sensor`` the wrench in the sensor frame) and ``duration_s``."""
-    p, wp = m.p, m.p.probe.wobble
+    samples (``psi`` rad, ``fz`` N, ``w_sensor`` the wrench in the sensor frame) and ``duration_s``.
+    ``wp``: the ``probe.wobble`` parameters (default: their defaults)."""
+    p, wp = m.p, wp or WobbleParams()
     loop = m.loop
+    damping = loop.adm.D  # the gains' damping, rate-scaled as in every contact phase
     p0 = np.asarray(loop.pose()[:3], float)
     r_m = m.horn_radius_m
     d_max = np.deg2rad(tilt_deg)
@@ -60,9 +65,9 @@ def wobble(m: Motion, R_flat: Rotation, tilt_deg: float, psi0_deg: float = 0.0) 
             e_r = (Rr * pose_R(s.pose).inv()).as_rotvec()
             v = v_ff + kp * e_p
             # compliant across: a rim that dips over the hole's edge is let go sideways, not jammed
-            v[:2] = s.w[:2] / np.asarray(p.gains.damping[:2])
+            v[:2] = s.w[:2] / damping[:2]
             if s.w[2] > wp.force_max_n:  # never press harder than this: give way upwards
-                v[2] += (s.w[2] - wp.force_max_n) / p.gains.damping[2]
+                v[2] += (s.w[2] - wp.force_max_n) / damping[2]
             return np.concatenate([v, w_ff + kp * e_r])
 
         s = loop.cycle(cmd)
@@ -137,30 +142,21 @@ def support_arc(psi_rad: np.ndarray, fz_n: np.ndarray, threshold_frac: float = 0
             "unsupported_frac": span / (2 * np.pi), "n_arcs": len(arcs)}
 
 
-def reseat(m: Motion, R_flat: Rotation) -> None:
-    """Back flat on the face at the phase I force, found again if the last probe left it, then held."""
-    p = m.p
-    w_d = np.array([0, 0, p.contact_force_n, 0, 0, 0])
-    m.rotate_to(R_flat, p.tilt_speed_deg_s, w_d=w_d, axes=Z_ONLY, tol_deg=0.05, settle_s=0.03)
-    hold = m.force_mode(np.zeros(6), w_d, Z_ONLY)
-    for _ in range(m.max_cycles()):  # seek the face again (the last wobble may have left it)
-        if axial_force_n(m.loop.cycle(hold)) >= p.contact_force_n:
-            break
-    for _ in range(m.cycles(p.probe.wobble.reseat_settle_s, minimum=2)):
-        m.loop.cycle(hold)
-
-
 class WobbleProbe:
     """θ_contact: the centre of the arc where the rim found no support (:func:`support_arc`); W_φ: the mean
-    wrench of the samples within ``wobble.regressor_window_deg`` of φ = θ_contact + 180°."""
+    wrench of the samples within ``wobble.regressor_window_deg`` of φ = θ_contact + 180°. ``options``: the
+    ``probe.wobble`` block."""
 
-    def probe(self, m: Motion, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
-        p, wp = m.p, m.p.probe.wobble
+    def __init__(self, options: WobbleParams | None = None) -> None:
+        self.options = options or WobbleParams()
+
+    def probe(self, m: Primitives, R_flat: Rotation, tilt_deg: float, attempt: int) -> ContactEstimate:
+        p, wp = m.p, self.options
         last = m.loop.last
         # a re-probe starts from a fresh flat contact; so does a horn not pressed on the face (a bounce)
         if attempt > 0 or (last is not None and axial_force_n(last) < 0.5 * p.contact_force_n):
-            reseat(m, R_flat)
-        res = wobble(m, R_flat, tilt_deg, psi0_deg=wp.start_deg)
+            m.reseat(R_flat, wp.reseat_settle_s)
+        res = wobble(m, R_flat, tilt_deg, wp, psi0_deg=wp.start_deg)
         arc = support_arc(res["psi"], res["fz"], wp.support_frac, wp.smooth_deg)
         th_c = arc["theta_deg"]
         sd_c = arc["std_deg"] + p.theta_contact_floor_deg
@@ -185,4 +181,4 @@ class WobbleProbe:
                      "rev_s": float(wp.rev_s)}])
 
 
-__all__ = ["WobbleProbe", "reseat", "support_arc", "wobble"]
+__all__ = ["WobbleProbe", "support_arc", "wobble"]
