@@ -96,3 +96,33 @@ def test_support_plot_draws_the_wobble_pattern_or_nothing():
     assert png is not None and png[:8] == b"\x89PNG\r\n\x1a\n"
     assert support_plot([{"name": "II", "theta_deg": 10.0}]) is None  # tilt steps: no pattern to draw
     assert support_plot([]) is None
+
+
+class SidePush:
+    """A constant push on the horn along base +x (N), as a wrist sensor reads it (tool frame)."""
+
+    def __init__(self, force_n: float):
+        self.force_n = force_n
+
+    def __call__(self, robot) -> np.ndarray:
+        return np.concatenate([robot.rot.inv().apply([self.force_n, 0.0, 0.0]), np.zeros(3)])
+
+
+@pytest.mark.parametrize("period_s", [0.002, 0.008])
+def test_the_wobble_yields_across_the_axis_through_the_rate_scaled_damping(tmp_path, period_s):
+    """Across the hole's axis the wobble follows the contact force through the admittance damping the contact
+    phases use: at a CB3's 125 Hz twice the gains' damping (contact_reference_rate_hz 250), so a side push
+    moves the horn half as fast as at 500 Hz."""
+    robot = ScriptedRobot([0.0, 0.0, 0.001, *TOOL_DOWN[3:]])
+    robot.control_period_s = period_s
+    sensor = ScriptedSensor(robot, [SidePush(3.0)])
+    ctx = scripted_ctx(robot, sensor, tmp_path, None)
+    p = six_phase_params()
+    loop = ControlLoop(ctx, ctx.guard, p)
+    ph = Phases(loop, p, ctx, installed_strategies())
+    x0, t0 = robot.pos[0], robot.robot_time_s()
+    wobble(ph.m, pose_R(loop.pose()), p.probe.tilt_deg, p.probe.wobble)
+    speed_mm_s = (robot.pos[0] - x0) * 1000.0 / (robot.robot_time_s() - t0)
+    scale = 1.0 / p.contact_scale(period_s)  # 2 at 8 ms, 1 at 2 ms
+    assert scale == pytest.approx(2.0 if period_s == 0.008 else 1.0)
+    assert speed_mm_s == pytest.approx(1000.0 * 3.0 / (p.gains.damping[0] * scale), rel=0.05)
