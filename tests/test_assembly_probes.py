@@ -21,18 +21,19 @@ from assembly_helpers import (
     scripted_ctx,
     six_phase_params,
 )
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from probe_fixture_plugin import FixedGuess, OutsidePlugin
+from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
 from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
-from earphone_plugins.assembly.probes.contract import ContactEstimate, ProbeStrategy
+from earphone_plugins.assembly.probes.contract import ProbeStrategy
 from earphone_plugins.assembly.probes.registry import strategies_of
 from earphone_plugins.assembly.probes.two_tilt import theta_from_tilts, turn_wrench_z
 from pipeline_core import hookimpl
 from pipeline_core.errors import PluginError
-from pipeline_core.plugins import load_plugins
+from pipeline_core.plugins import get_plugins, load_plugins
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -133,30 +134,6 @@ def test_a_rim_contact_turned_about_the_axis_is_the_contact_elsewhere_on_the_rim
 # ----------------------------------------------------------------------------- the open registry
 
 
-class GuessParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    theta_deg: float = Field(ge=0, lt=360)
-
-
-class FixedGuess:
-    """An outside plugin's strategy: no motion, a fixed contact estimate (the horn stays flat)."""
-
-    def __init__(self, options: GuessParams):
-        self.theta = options.theta_deg
-        self.calls = 0
-
-    def probe(self, motion, R_flat, tilt_deg, attempt) -> ContactEstimate:
-        self.calls += 1
-        motion.loop.hold(0.004)  # moves only through the primitives: two guarded cycles
-        return ContactEstimate(self.theta, 5.0, np.full(6, np.nan), True, "guessed", {"guess_calls": self.calls})
-
-
-class OutsidePlugin:
-    @hookimpl
-    def pipeline_register_probe_strategies(self, register):
-        register.strategy("fixed_guess", factory=FixedGuess, params=GuessParams, description="a fixed θ")
-
-
 def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     plugins = load_plugins(extra=[("outside", OutsidePlugin())])
     strategies = strategies_of(plugins.pm)
@@ -244,6 +221,33 @@ def test_an_unknown_probe_mode_is_refused_at_validation_with_the_closest_key(tmp
     assert "stages.4.params.probe.mode: Value error, no probe strategy 'wobbel'; did you mean 'wobble'?" in out
     ok = _validate(_recipe(tmp_path, "probe: {mode: two_tilt, fallback: wobble, tilt_deg: 3.0}\n"))
     assert ok.returncode == 0, ok.stdout + ok.stderr
+
+
+@pytest.mark.parametrize(("block", "where", "why"), [
+    ("wobble: {rev_s: 50}", "probe.wobble.rev_s", "less than or equal to 20 (got 50)"),
+    ("fixed_guess: {theta_deg: 400}", "probe.fixed_guess.theta_deg", "less than 360 (got 400)"),
+])
+def test_a_plugins_strategy_and_a_built_in_one_validate_their_blocks_alike(tmp_path, block, where, why):
+    """The built-in wobble and the outside plugin's fixed_guess (tests/probe_fixture_plugin.py) each registered
+    their params model; a recipe's bad option in either block is refused when the recipe is loaded, at its own
+    line and column, in the same words."""
+    from pipeline_core.recipe import RecipeError, load_recipe
+
+    plugins = load_plugins(extra=[("outside", OutsidePlugin())])
+    mode = block.split(":")[0]
+    path = _recipe(tmp_path, f"probe:\n  mode: {mode}\n  {block}\n")
+    with pytest.raises(RecipeError) as ei:
+        load_recipe(path, plugins.registry, [])
+    line = path.read_text().splitlines()[8]  # line 9: the block; the error points at the bad value
+    col = line.index(block.split(": ")[-1].strip("}")) + 1
+    assert f"{path}:9:{col}: stages.4.params.{where}: Input should be {why}" in str(ei.value)
+    good = _recipe(tmp_path, f"probe:\n  mode: {mode}\n  {block.replace('50', '1.5').replace('400', '40')}\n")
+    params = load_recipe(good, plugins.registry, []).stage_params[4]
+    assert type(getattr(params.probe, mode)) is strategies_of(plugins.pm).info(mode).params  # the model it registered
+    # the installed plugin set knows no fixed_guess: neither the mode nor the block
+    if mode == "fixed_guess":
+        with pytest.raises(RecipeError, match="no probe strategy 'fixed_guess'"):
+            load_recipe(good, get_plugins().registry, [])
 
 
 def test_the_taught_contact_is_one_model_for_teach_and_the_executor():

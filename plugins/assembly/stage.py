@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import Field, ValidationInfo, create_model, field_validator
+from pydantic import Field, ValidationError, ValidationInfo, create_model, field_validator, model_validator
 
 from pipeline_core import hookimpl
 from pipeline_core.plugins import provider_label
@@ -27,8 +27,9 @@ def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
     """:class:`SixPhaseParams` for the probe ``strategies`` of one plugin manager: ``probe.mode`` and
     ``probe.fallback`` must name one of them (an unknown key is an error at its own line with the closest
     key), and ``probe`` has one block per strategy with a params model, named by its key (``probe.wobble``,
-    a plugin's ``probe.<key>``), checked against that model. The models keep their names (the recipe schema
-    and docs are the same)."""
+    a plugin's ``probe.<key>``), checked against that model: its defaults when the recipe sets none, and a
+    model without defaults must be given when ``mode`` or ``fallback`` chooses its strategy. The models keep
+    their names (the recipe schema and docs are the same)."""
 
     def registered(cls, value, info: ValidationInfo):
         if value is None:
@@ -38,11 +39,28 @@ def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
         except KeyError as exc:
             raise ValueError(exc.args[0]) from None
 
-    blocks: dict[str, Any] = {key: (info.params, Field(default_factory=info.params, description=info.description))
-              for key, info in strategies.infos.items() if info.params is not None}
+    blocks: dict[str, Any] = {}
+    for key, info in strategies.infos.items():
+        if info.params is None:
+            continue
+        try:
+            info.params()
+        except ValidationError:  # a model without defaults: the block is the recipe's to give
+            blocks[key] = (info.params | None, Field(None, description=info.description))
+        else:
+            blocks[key] = (info.params, Field(default_factory=info.params, description=info.description))
+
+    def chosen_blocks_given(self):
+        for key in {self.mode, self.fallback} - {None}:
+            if key in blocks and getattr(self, key) is None:
+                raise ValueError(f"probe.{key}: strategy {key!r} has parameters without defaults; set them here")
+        return self
+
+    validators: dict[str, Any] = {"registered": field_validator("mode", "fallback")(registered),
+                                  "chosen_blocks_given": model_validator(mode="after")(chosen_blocks_given)}
     probe = create_model(
         "PhaseIIProbe", __base__=PhaseIIProbe, __module__=PhaseIIProbe.__module__, __doc__=PhaseIIProbe.__doc__,
-        __validators__={"registered": field_validator("mode", "fallback")(registered)}, **blocks)
+        __validators__=validators, **blocks)
     field = SixPhaseParams.model_fields["probe"]
     return create_model("SixPhaseParams", __base__=SixPhaseParams, __module__=SixPhaseParams.__module__,
                         __doc__=SixPhaseParams.__doc__,

@@ -121,7 +121,7 @@ MOVED_FROM_FLAT = {
     "reseat_settle_s": "probe.wobble.reseat_settle_s",
     **{f"wobble_{k}": f"probe.wobble.{k}" for k in WobbleParams.model_fields if k != "reseat_settle_s"},
 }
-"""Flat keys of ``six_phase`` that now live in the probe block: old flat key -> its place there."""
+"""Flat keys of ``six_phase`` and their place in the probe block (a recipe writing one gets an error naming it)."""
 
 
 class PhaseIIProbe(ProbeParams):
