@@ -149,10 +149,15 @@ def test_recipes_name_their_sides_model_and_it_loads(side):
     now = executor.probe.model_dump(mode="json")
     for f in files:
         taught = f["sidecar"]["phase2"]["probe"]
+        # the taught models record an empty `options` block, which the strategies' own blocks replaced
+        assert taught.get("options", {}) == {}
+        taught = {k: v for k, v in taught.items() if k != "options"}
         assert {k: now[k] for k in taught} == taught
         # keys added after the teaching: the slow-loop minimums (periods), which change nothing at the 500 Hz
-        # the models were taught at (docs/assembly.md, "At 125 Hz")
-        assert set(now) - set(taught) <= {"min_settle_periods", "min_average_periods"}
+        # the models were taught at (docs/assembly.md, "At 125 Hz"), and the settle before a fallback strategy
+        # probes (teach probes once per point: it never falls back)
+        assert set(now) - set(taught) <= {"min_settle_periods", "min_average_periods", "reseat_settle_s"}
+        assert now["reseat_settle_s"] == taught["wobble"]["reseat_settle_s"]  # the same settle as the wobble's
     theta, std = pred.predict(np.array([[-0.25, 0.05, -4.9, -0.0005, 0.0089, 0.0006]]))
     assert 0.0 <= theta[0] < 360.0 and np.isfinite(std[0])
     assert {f["sidecar"]["variant"]["side"] for f in pred.meta["data"]["files"]} == {side}
