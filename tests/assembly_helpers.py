@@ -254,12 +254,12 @@ class RimContact:
         return np.concatenate([robot.rot.inv().apply(F), robot.rot.inv().apply(T)])
 
 
-def installed_strategies():
+def probe_strategies():
     """The probe strategies of this process's plugin set (what a recipe run with the installed plugins has)."""
-    from earphone_plugins.assembly.probes.registry import strategies_of
+    from earphone_plugins.assembly.probes.registry import STRATEGIES
     from pipeline_core.plugins import get_plugins
 
-    return strategies_of(get_plugins().pm)
+    return get_plugins().registry.table(STRATEGIES)
 
 
 def six_phase_params(**params):

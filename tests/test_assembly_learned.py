@@ -12,7 +12,7 @@ from assembly_helpers import (
     RimContact,
     ScriptedRobot,
     ScriptedSensor,
-    installed_strategies,
+    probe_strategies,
     scripted_ctx,
     six_phase_params,
 )
@@ -47,7 +47,7 @@ def _cell(tmp_path, start_xy_m, p):
     from scipy.spatial.transform import Rotation
 
     loop.set_task_frame([*HOLE_XY_M, 0.0], Rotation.identity())
-    return robot, ctx, loop, Phases(loop, p, ctx, installed_strategies())
+    return robot, ctx, loop, Phases(loop, p, ctx, probe_strategies())
 
 
 def _on_rim(tmp_path, theta_tool_deg, rho_mm, p):

@@ -13,7 +13,7 @@ from assembly_helpers import (
     RimContact,
     ScriptedRobot,
     ScriptedSensor,
-    installed_strategies,
+    probe_strategies,
     scripted_ctx,
 )
 from scipy.spatial.transform import Rotation
@@ -33,7 +33,7 @@ def cell(tmp_path, contacts, z0_mm=2.0, params=None, guard=None, **sensor_kw):
     ctx = scripted_ctx(robot, sensor, tmp_path, guard)
     p = params or SixPhaseParams()
     loop = ControlLoop(ctx, ctx.guard, p)
-    return robot, sensor, ctx, loop, Phases(loop, p, ctx, installed_strategies())
+    return robot, sensor, ctx, loop, Phases(loop, p, ctx, probe_strategies())
 
 
 def test_admittance_follows_force_error():

@@ -17,7 +17,7 @@ from assembly_helpers import (
     RimContact,
     ScriptedRobot,
     ScriptedSensor,
-    installed_strategies,
+    probe_strategies,
     scripted_ctx,
     six_phase_params,
 )
@@ -29,7 +29,7 @@ from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
 from earphone_plugins.assembly.probes.contract import ProbeStrategy
-from earphone_plugins.assembly.probes.registry import strategies_of
+from earphone_plugins.assembly.probes.registry import STRATEGIES
 from earphone_plugins.assembly.probes.two_tilt import theta_from_tilts, turn_wrench_z
 from pipeline_core import hookimpl
 from pipeline_core.errors import PluginError
@@ -53,7 +53,7 @@ def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
     ctx = scripted_ctx(robot, sensor, tmp_path)
     p = (params or six_phase_params()).model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)})
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx, installed_strategies())
+    ph = Phases(loop, p, ctx, probe_strategies())
     ph.approach(np.zeros(3), hole_depth_mm=3.0)
     return robot, ctx, loop, ph
 
@@ -136,10 +136,10 @@ def test_a_rim_contact_turned_about_the_axis_is_the_contact_elsewhere_on_the_rim
 
 def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     plugins = load_plugins(extra=[("outside", OutsidePlugin())])
-    strategies = strategies_of(plugins.pm)
-    assert {"wobble", "tilt_steps", "two_tilt", "fixed_guess"} <= set(strategies.keys())
-    assert strategies.info("fixed_guess").provider == "outside (local)"
-    assert strategies.info("wobble").provider.startswith("assembly (earphone-cell ")
+    strategies = plugins.registry.table(STRATEGIES)
+    assert {"wobble", "tilt_steps", "two_tilt", "fixed_guess"} <= set(strategies)
+    assert strategies["fixed_guess"].provider == "outside (local)"
+    assert strategies["wobble"].provider.startswith("assembly (earphone-cell ")
     # the recipe's params, validated against this plugin set: the outside key and its options are accepted
     model = plugins.registry.stage("phase_executor", "six_phase").params
     params = model.model_validate({"probe": {"mode": "fixed_guess", "fixed_guess": {"theta_deg": 33.0}}})
@@ -150,7 +150,7 @@ def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     # the stage factory of that plugin set builds an executor that knows the strategy; phase II uses it
     robot, ctx, loop, _ = _rim_cell(tmp_path, 120.0)
     executor = plugins.registry.stage("phase_executor", "six_phase").factory(params, ctx)
-    assert "fixed_guess" in executor.strategies.infos
+    assert "fixed_guess" in executor.strategies
     ph = Phases(loop, params, ctx, executor.strategies)
     est = ph.estimate_theta(FixedPredictor([(0.0, 180.0)]))  # the regressor abstains: the guess decides
     assert est["probe_mode"] == "fixed_guess" and est["theta_deg"] == pytest.approx(33.0) and est["guess_calls"] == 1
@@ -161,8 +161,8 @@ def test_the_installed_plugin_set_does_not_know_an_outside_strategy():
     with pytest.raises(ValidationError) as ei:
         six_phase_params(probe={"mode": "fixed_guess"})
     msg = str(ei.value)
-    assert "probe.mode" in msg and "no probe strategy 'fixed_guess'" in msg
-    assert "registered: learned, tilt_steps, two_tilt, wobble" in msg
+    assert "probe.mode" in msg and "unknown probe strategy 'fixed_guess'" in msg
+    assert "installed: learned, tilt_steps, two_tilt, wobble" in msg
     with pytest.raises(ValidationError, match="did you mean 'two_tilt'"):
         six_phase_params(probe={"fallback": "two_tilts"})
     with pytest.raises(ValidationError, match="probe.fixed_guess"):  # no such strategy, no such block
@@ -218,7 +218,7 @@ def test_an_unknown_probe_mode_is_refused_at_validation_with_the_closest_key(tmp
     assert r.returncode == 2
     out = r.stdout + r.stderr
     assert ":7:" in out
-    assert "stages.4.params.probe.mode: Value error, no probe strategy 'wobbel'; did you mean 'wobble'?" in out
+    assert "stages.4.params.probe.mode: Value error, unknown probe strategy 'wobbel'; did you mean 'wobble'?" in out
     ok = _validate(_recipe(tmp_path, "probe: {mode: two_tilt, fallback: wobble, tilt_deg: 3.0}\n"))
     assert ok.returncode == 0, ok.stdout + ok.stderr
 
@@ -243,10 +243,10 @@ def test_a_plugins_strategy_and_a_built_in_one_validate_their_blocks_alike(tmp_p
     assert f"{path}:9:{col}: stages.4.params.{where}: Input should be {why}" in str(ei.value)
     good = _recipe(tmp_path, f"probe:\n  mode: {mode}\n  {block.replace('50', '1.5').replace('400', '40')}\n")
     params = load_recipe(good, plugins.registry, []).stage_params[4]
-    assert type(getattr(params.probe, mode)) is strategies_of(plugins.pm).info(mode).params  # the model it registered
+    assert type(getattr(params.probe, mode)) is plugins.registry.table(STRATEGIES)[mode].params  # its own model
     # the installed plugin set knows no fixed_guess: neither the mode nor the block
     if mode == "fixed_guess":
-        with pytest.raises(RecipeError, match="no probe strategy 'fixed_guess'"):
+        with pytest.raises(RecipeError, match="unknown probe strategy 'fixed_guess'"):
             load_recipe(good, get_plugins().registry, [])
 
 

@@ -9,7 +9,7 @@ from assembly_helpers import (
     RimContact,
     ScriptedRobot,
     ScriptedSensor,
-    installed_strategies,
+    probe_strategies,
     scripted_ctx,
     six_phase_params,
 )
@@ -71,7 +71,7 @@ def test_wobble_rolls_once_round_and_comes_back_flat(tmp_path):
     ctx = scripted_ctx(robot, sensor, tmp_path, None)
     p = six_phase_params()
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx, installed_strategies())
+    ph = Phases(loop, p, ctx, probe_strategies())
     loop.hold(0.02)
     R_flat = pose_R(loop.pose())
     t0 = robot.robot_time_s()
@@ -119,7 +119,7 @@ def test_the_wobble_yields_across_the_axis_through_the_rate_scaled_damping(tmp_p
     ctx = scripted_ctx(robot, sensor, tmp_path, None)
     p = six_phase_params()
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx, installed_strategies())
+    ph = Phases(loop, p, ctx, probe_strategies())
     x0, t0 = robot.pos[0], robot.robot_time_s()
     wobble(ph.m, pose_R(loop.pose()), p.probe.tilt_deg, p.probe.wobble)
     speed_mm_s = (robot.pos[0] - x0) * 1000.0 / (robot.robot_time_s() - t0)

@@ -12,16 +12,18 @@ from pipeline_core import hookimpl
 
 @hookimpl
 def pipeline_addhooks(pluginmanager) -> None:
-    """Add ``pipeline_register_probe_strategies`` (:mod:`.hookspecs`), the per-manager strategies object
-    (:class:`.probes.registry.StrategiesPlugin`) and the ``six_phase`` stage knowing that manager's
-    strategies (:class:`.stage.SixPhaseStage`)."""
+    """Add ``pipeline_register_probe_strategies`` (:mod:`.hookspecs`), which fills the probe-strategy table."""
     from . import hookspecs
-    from .probes.registry import REGISTRY_PLUGIN, StrategiesPlugin
-    from .stage import STAGE_PLUGIN, SixPhaseStage
 
     pluginmanager.add_hookspecs(hookspecs)
-    pluginmanager.register(StrategiesPlugin(pluginmanager), name=REGISTRY_PLUGIN)
-    pluginmanager.register(SixPhaseStage(pluginmanager), name=STAGE_PLUGIN)
+
+
+@hookimpl
+def pipeline_register_stages(register) -> None:
+    """``phase_executor/six_phase``, knowing this plugin manager's probe strategies (:mod:`.stage`)."""
+    from .stage import register_six_phase
+
+    register_six_phase(register)
 
 
 @hookimpl

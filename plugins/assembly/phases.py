@@ -22,6 +22,7 @@ from .fusion import FusionLimits, combine_predictions, fuse_theta, gate_theta
 from .params import SixPhaseParams
 from .primitives import EZ, XY, XY_RXRY, XYZ, Z_ONLY, PhaseError, Primitives, axial_force_n, cop_offset_mm, pose_above
 from .probes.contract import ContactEstimate, ProbeStrategy
+from .probes.registry import build_strategy
 
 if TYPE_CHECKING:
     from .probes.registry import ProbeStrategies
@@ -120,7 +121,7 @@ class Phases:
     def strategy(self, key: str) -> ProbeStrategy:
         """The probe strategy ``key`` (built once per phases object, with its block ``probe.<key>``)."""
         if key not in self._built:
-            self._built[key] = self.strategies.build(key, self.p.probe)
+            self._built[key] = build_strategy(self.strategies, key, self.p.probe)
         return self._built[key]
 
     def _predict(self, model, W_phi: np.ndarray) -> tuple[float, float]:

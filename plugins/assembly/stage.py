@@ -1,9 +1,8 @@
 """Registration of the ``six_phase`` stage, per plugin manager (light: no executor import until it runs).
 
-:class:`SixPhaseStage` is added to each plugin manager by the assembly plugin's ``pipeline_addhooks``:
-the stage's params model (:func:`params_for`) knows that manager's probe strategies, so a recipe's
-``probe.mode``, ``probe.fallback`` and every strategy's block ``probe.<key>`` are checked once, at recipe
-validation, and its factory hands the strategies to the executor.
+The stage's params model (:func:`params_for`) knows that manager's probe strategies (the table
+:data:`~.probes.registry.STRATEGIES`), so a recipe's ``probe.mode``, ``probe.fallback`` and every strategy's
+block ``probe.<key>`` are checked once, at recipe validation; its factory hands the strategies to the executor.
 """
 
 from __future__ import annotations
@@ -12,15 +11,9 @@ from typing import Any
 
 from pydantic import Field, ValidationError, ValidationInfo, create_model, field_validator, model_validator
 
-from pipeline_core import hookimpl
-from pipeline_core.plugins import provider_label
-
 from .params import SixPhaseParams
 from .probes.params import PhaseIIProbe
-from .probes.registry import ProbeStrategies, strategies_of
-
-#: name under which the per-manager stage plugin is registered with the plugin manager
-STAGE_PLUGIN = "assembly.six_phase"
+from .probes.registry import STRATEGIES, ProbeStrategies
 
 
 def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
@@ -35,12 +28,12 @@ def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
         if value is None:
             return value
         try:
-            return strategies.info(value).key
+            return strategies.lookup(value).key
         except KeyError as exc:
-            raise ValueError(exc.args[0]) from None
+            raise ValueError(str(exc)) from None
 
     blocks: dict[str, Any] = {}
-    for key, info in strategies.infos.items():
+    for key, info in strategies.items():
         if info.params is None:
             continue
         try:
@@ -67,43 +60,32 @@ def params_for(strategies: ProbeStrategies) -> type[SixPhaseParams]:
                         probe=(probe, Field(default_factory=probe, description=field.description)))
 
 
-class SixPhaseStage:
-    """Registers ``phase_executor/six_phase`` for the plugin manager ``pm``, with its probe strategies."""
+def register_six_phase(register) -> None:
+    """Register ``phase_executor/six_phase`` with ``register``, with the probe strategies of its plugin
+    manager (collected now: a key registered twice fails the load, naming both plugins)."""
+    strategies = register.table(STRATEGIES)
 
-    def __init__(self, pm) -> None:
-        self._pm = pm
+    def factory(params, ctx):
+        from .executor import SixPhaseExecutor
 
-    @hookimpl
-    def pipeline_register_stages(self, register) -> None:
-        strategies = strategies_of(self._pm)  # collected now: a key registered twice fails the load
+        return SixPhaseExecutor(params, ctx, strategies)
 
-        def factory(params, ctx):
-            from .executor import SixPhaseExecutor
-
-            return SixPhaseExecutor(params, ctx, strategies)
-
-        asked = register.provider
-        register.provider = provider_label("assembly", None)  # the stage is the assembly plugin's
-        try:
-            register.stage(
-                "phase_executor",
-                "six_phase",
-                factory=factory,
-                params=params_for(strategies),
-                consumes=("poses", "theta_model"),
-                produces=("assembly",),
-                needs_backends=("robot", "ft_sensor"),
-                metrics=[("peak_force_n", "N", "lower", "peak contact force, moving mean over peak_force_window_s "
-                          "(a run stopped before the seat check: the largest |F| axis seen)"),
-                         ("seated_depth_mm", "mm", "target", "depth of the horn's bottom below the hole's opening"),
-                         ("axis_error_deg", "deg", "lower", "angle between the horn's and the hole's axes when "
-                          "seated")],
-                description="Pick per the side rule (blended, time-optimal free moves), then phases I-VI "
-                "(approach, θ from the regressor, tilt δ, slide to the inside face, align, push) under admittance "
-                "control and the guard; checks and reports; one housing or a brace's two (sides).",
-            )
-        finally:
-            register.provider = asked
+    register.stage(
+        "phase_executor",
+        "six_phase",
+        factory=factory,
+        params=params_for(strategies),
+        consumes=("poses", "theta_model"),
+        produces=("assembly",),
+        needs_backends=("robot", "ft_sensor"),
+        metrics=[("peak_force_n", "N", "lower", "peak contact force, moving mean over peak_force_window_s "
+                  "(a run stopped before the seat check: the largest |F| axis seen)"),
+                 ("seated_depth_mm", "mm", "target", "depth of the horn's bottom below the hole's opening"),
+                 ("axis_error_deg", "deg", "lower", "angle between the horn's and the hole's axes when seated")],
+        description="Pick per the side rule (blended, time-optimal free moves), then phases I-VI (approach, θ "
+        "from the regressor, tilt δ, slide to the inside face, align, push) under admittance control and the "
+        "guard; checks and reports; one housing or a brace's two (sides).",
+    )
 
 
-__all__ = ["STAGE_PLUGIN", "SixPhaseStage", "params_for"]
+__all__ = ["params_for", "register_six_phase"]

@@ -135,7 +135,7 @@ def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachPara
     phases with the recipe's executor parameters, the horn already gripped."""
     from earphone_plugins.assembly.control_loop import ControlLoop
     from earphone_plugins.assembly.phases import Phases
-    from earphone_plugins.assembly.probes.registry import strategies_of
+    from earphone_plugins.assembly.probes.registry import STRATEGIES
     from pipeline_core.plugins import get_plugins
 
     from .teach_phase2 import teach_phase2
@@ -145,7 +145,7 @@ def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachPara
     ctx.guard = guard
     loop = ControlLoop(ctx, guard, params)
     hole_depth = float(loaded.recipe.variant.housing.hole_depth_mm)
-    phases = Phases(loop, params, ctx, strategies_of(get_plugins().pm))  # the plugin set that loaded the recipe
+    phases = Phases(loop, params, ctx, get_plugins().registry.table(STRATEGIES))  # the set that loaded the recipe
     return teach_phase2(phases, T_base_H, p, hole_depth, progress=progress)
 
 
