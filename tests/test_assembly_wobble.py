@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from assembly_helpers import TOOL_DOWN, RimContact, ScriptedRobot, ScriptedSensor, scripted_ctx
+from assembly_helpers import (
+    TOOL_DOWN,
+    RimContact,
+    ScriptedRobot,
+    ScriptedSensor,
+    probe_strategies,
+    scripted_ctx,
+    six_phase_params,
+)
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import ControlLoop, pose_R
-from earphone_plugins.assembly.params import SixPhaseParams
+from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.probes.wobble import support_arc, wobble
 
@@ -62,13 +69,13 @@ def test_wobble_rolls_once_round_and_comes_back_flat(tmp_path):
     robot = ScriptedRobot([0.0, 0.0, -0.00002, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path, None)
-    p = SixPhaseParams()
+    p = six_phase_params()
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx)
+    ph = Phases(loop, p, ctx, probe_strategies())
     loop.hold(0.02)
     R_flat = pose_R(loop.pose())
     t0 = robot.robot_time_s()
-    res = wobble(ph.m, R_flat, p.probe.tilt_deg)
+    res = wobble(ph.m, R_flat, p.probe.tilt_deg, p.probe.wobble)
     sweep_s = (1.0 + p.probe.wobble.overlap_deg / 360.0) / p.probe.wobble.rev_s
     assert robot.robot_time_s() - t0 == pytest.approx(sweep_s + 2 * p.probe.wobble.ramp_s, abs=0.01)
     un = np.unwrap(res["psi"])
@@ -89,3 +96,33 @@ def test_support_plot_draws_the_wobble_pattern_or_nothing():
     assert png is not None and png[:8] == b"\x89PNG\r\n\x1a\n"
     assert support_plot([{"name": "II", "theta_deg": 10.0}]) is None  # tilt steps: no pattern to draw
     assert support_plot([]) is None
+
+
+class SidePush:
+    """A constant push on the horn along base +x (N), as a wrist sensor reads it (tool frame)."""
+
+    def __init__(self, force_n: float):
+        self.force_n = force_n
+
+    def __call__(self, robot) -> np.ndarray:
+        return np.concatenate([robot.rot.inv().apply([self.force_n, 0.0, 0.0]), np.zeros(3)])
+
+
+@pytest.mark.parametrize("period_s", [0.002, 0.008])
+def test_the_wobble_yields_across_the_axis_through_the_rate_scaled_damping(tmp_path, period_s):
+    """Across the hole's axis the wobble follows the contact force through the admittance damping the contact
+    phases use: at a CB3's 125 Hz twice the gains' damping (contact_reference_rate_hz 250), so a side push
+    moves the horn half as fast as at 500 Hz."""
+    robot = ScriptedRobot([0.0, 0.0, 0.001, *TOOL_DOWN[3:]])
+    robot.control_period_s = period_s
+    sensor = ScriptedSensor(robot, [SidePush(3.0)])
+    ctx = scripted_ctx(robot, sensor, tmp_path, None)
+    p = six_phase_params()
+    loop = ControlLoop(ctx, ctx.guard, p)
+    ph = Phases(loop, p, ctx, probe_strategies())
+    x0, t0 = robot.pos[0], robot.robot_time_s()
+    wobble(ph.m, pose_R(loop.pose()), p.probe.tilt_deg, p.probe.wobble)
+    speed_mm_s = (robot.pos[0] - x0) * 1000.0 / (robot.robot_time_s() - t0)
+    scale = 1.0 / p.contact_scale(period_s)  # 2 at 8 ms, 1 at 2 ms
+    assert scale == pytest.approx(2.0 if period_s == 0.008 else 1.0)
+    assert speed_mm_s == pytest.approx(1000.0 * 3.0 / (p.gains.damping[0] * scale), rel=0.05)
