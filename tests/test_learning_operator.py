@@ -15,7 +15,7 @@ from learning_helpers import method
 from rich.console import Console
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.control_loop import gravity_wrench
+from earphone_plugins.assembly.teaching import gravity_wrench
 from earphone_plugins.cellio.params import UrRtdeParams
 from earphone_plugins.cellio.ur_robot import UrRtdeRobot
 from earphone_plugins.learning.operator import ScriptedKeys, operator_teach

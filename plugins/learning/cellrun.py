@@ -134,9 +134,7 @@ def executor_params(loaded):
 def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachParams, out_dir: Path, progress=None):
     """:func:`.teach_phase2.teach_phase2` on the cell: the executor's control loop (under ``guard``) and
     phases with the recipe's executor parameters, the horn already gripped."""
-    from earphone_plugins.assembly.control_loop import ControlLoop
-    from earphone_plugins.assembly.phases import Phases
-    from earphone_plugins.assembly.probes.registry import STRATEGIES
+    from earphone_plugins.assembly.teaching import executor_phases
     from pipeline_core.plugins import get_plugins
 
     from .teach_phase2 import teach_phase2
@@ -144,9 +142,8 @@ def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachPara
     params = executor_params(loaded)
     ctx = RunContext(loaded, out_dir, loaded.recipe.seed, backends)
     ctx.guard = guard
-    loop = ControlLoop(ctx, guard, params)
     hole_depth = float(loaded.recipe.variant.housing.hole_depth_mm)
-    phases = Phases(loop, params, ctx, get_plugins().registry.table(STRATEGIES))  # the set that loaded the recipe
+    phases = executor_phases(ctx, guard, params, get_plugins())  # the plugin set that loaded the recipe
     return teach_phase2(phases, T_base_H, p, hole_depth, progress=progress)
 
 

@@ -107,7 +107,7 @@ class Compensator:
     wrench in the sensor frame, and at the TCP (tool axes)."""
 
     def __init__(self, op: OperatorParams, sensor_yaw_deg: float):
-        from earphone_plugins.assembly.control_loop import gravity_wrench
+        from earphone_plugins.assembly.teaching import gravity_wrench
 
         self._gravity = gravity_wrench
         self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(sensor_yaw_deg))

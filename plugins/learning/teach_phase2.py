@@ -46,7 +46,7 @@ def phase2_tool_R(p: TeachParams) -> Rotation:
 def lift_off(phases, z_m: float, speed_mm_s: float = 5.0) -> None:
     """Up off the face to ``z_m`` (task frame) at ``speed_mm_s``, compliant across: a horn caught on the hole's
     edge lets go of its lateral force gradually (a position-held lift released 30 N at once, a force_rate trip)."""
-    from earphone_plugins.assembly.primitives import XY
+    from earphone_plugins.assembly.teaching import XY
 
     m, loop = phases.m, phases.loop
     up = m.force_mode(np.array([0, 0, speed_mm_s * MM, 0, 0, 0]), np.zeros(6), XY)
@@ -57,12 +57,11 @@ def lift_off(phases, z_m: float, speed_mm_s: float = 5.0) -> None:
 
 def teach_phase2(phases, T_base_H: np.ndarray, p: TeachParams, hole_depth_mm: float, *,
                  progress: Callable[[int, int], None] | None = None) -> tuple[TeachResult, list[dict]]:
-    """Teach ``p.n_points`` phase II probes with ``phases`` (an :class:`earphone_plugins.assembly.phases.Phases`
-    on the cell's guarded control loop, with the recipe's executor parameters). Returns the result (rows:
-    one per probe wrench) and, per taught point, its record (``point``, ``phi_deg``, ``theta_deg``, the
-    ``probes`` list, phase I's ``cop_offset_mm``, the contact estimate)."""
-    from earphone_plugins.assembly.control_loop import make_pose, pose_R
-    from earphone_plugins.assembly.primitives import PhaseError, pose_above
+    """Teach ``p.n_points`` phase II probes with ``phases``, the executor's phases on the cell's guarded control
+    loop with the recipe's executor parameters (``earphone_plugins.assembly.teaching.executor_phases``).
+    Returns the result (rows: one per probe wrench) and, per taught point, its record (``point``, ``phi_deg``,
+    ``theta_deg``, the ``probes`` list, phase I's ``cop_offset_mm``, the contact estimate)."""
+    from earphone_plugins.assembly.teaching import PhaseError, make_pose, pose_above, pose_R
 
     loop, ep = phases.loop, phases.p
     key = ep.probe.mode
