@@ -47,3 +47,6 @@ class Method:
     predictor: Callable[..., ThetaPredictor]
     description: str = ""
     provider: str = "?"
+
+
+__all__ = ["STAGE_KEYS", "Fitted", "Method", "ThetaPredictor"]
