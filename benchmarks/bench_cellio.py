@@ -1,6 +1,7 @@
 """Cell I/O soak: >= 10,000 Modbus handshakes on loopback against the simulated PLCs and robot
 registers, with round-trip latency percentiles beside a bare pymodbus read measured on the same
-servers in the same process; dead-peer detection against pymodbus defaults; Net F/T stream.
+servers in the same process; dead-peer detection against pymodbus defaults; the simulated servers'
+throughput with 50 concurrent pymodbus clients beside one client; Net F/T stream.
 
     OMP_NUM_THREADS=1 python -m benchmarks.bench_cellio [--quick] [--handshakes N]
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import socket
+import threading
 import time
 
 import numpy as np
@@ -65,6 +67,66 @@ def soak(handshakes: int) -> tuple[dict[str, list[float]], list[float], int, flo
         return link.latencies_s, bare, errors, wall
     finally:
         link.close()
+
+
+def concurrent_reads(port: int, address: int, count: int, clients: int, reads: int,
+                     timeout_s: float = 5.0) -> tuple[int, int, float]:
+    """``clients`` pymodbus clients, one thread and connection each, all reading ``reads`` times at once
+    from ``port``; returns (reads answered with ``count`` registers, errors, wall s from the common start)."""
+    from pymodbus.client import ModbusTcpClient
+    from pymodbus.exceptions import ModbusException
+
+    from earphone_plugins.cellio.peer import quiet_pymodbus
+
+    quiet_pymodbus()
+    start = threading.Barrier(clients + 1)
+    done, errors = [0] * clients, [0] * clients
+
+    def client(i: int) -> None:
+        c = ModbusTcpClient("127.0.0.1", port=port, timeout=timeout_s, retries=0)
+        try:
+            c.connect()
+            start.wait()
+            for _ in range(reads):
+                try:
+                    rr = c.read_holding_registers(address, count=count, device_id=1)
+                except ModbusException:
+                    errors[i] += 1
+                    continue
+                if rr.isError() or len(rr.registers) != count:
+                    errors[i] += 1
+                else:
+                    done[i] += 1
+        finally:
+            c.close()
+
+    threads = [threading.Thread(target=client, args=(i,), name=f"bench-client-{i}") for i in range(clients)]
+    for t in threads:
+        t.start()
+    start.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    return sum(done), sum(errors), time.perf_counter() - t0
+
+
+def server_throughput(clients: int, reads: int) -> tuple[float, int, float, int]:
+    """Reads/s of the simulated master PLC with ``clients`` concurrent clients and with one (same reads in
+    all), and the errors of each."""
+    from earphone_plugins.cellio.params import SimBehaviour
+    from earphone_plugins.cellio.regmap import RegisterMap
+    from earphone_plugins.cellio.simcell import SimCell
+
+    regmap = RegisterMap()
+    cell = SimCell(regmap, SimBehaviour(brace_delay_s=0.0, brace_interval_s=0.0, scan_travel_s=0.0)).start()
+    try:
+        lo, n = regmap.block_pdu("master")
+        port = cell.ports["master"]
+        one_done, one_err, one_wall = concurrent_reads(port, lo, n, 1, clients * reads)
+        many_done, many_err, many_wall = concurrent_reads(port, lo, n, clients, reads)
+        return many_done / many_wall, many_err, one_done / one_wall, one_err
+    finally:
+        cell.close()
 
 
 def dead_peer_s(timeout_s: float, retries: int) -> float:
@@ -132,6 +194,12 @@ def collect(quick: bool = False, handshakes: int | None = None) -> list[Figure]:
     default = dead_peer_s(3.0, 3) if not quick else None
     figs.append(Figure("cellio", "dead peer detected after", ours, "s", "pymodbus defaults (3 s, 3 retries)",
                        default, target="< 0.5 s"))
+    clients = 50
+    many, many_err, one, one_err = server_throughput(clients, 20 if quick else 100)
+    figs.append(Figure("cellio", f"sim PLC reads/s, {clients} concurrent clients", many, "1/s",
+                       "reads/s, 1 client", one, better="higher"))
+    figs.append(Figure("cellio", f"sim PLC read errors, {clients} concurrent clients", many_err + one_err, "",
+                       "", None, target="0"))
     rate, got, sent = netft_stream(0.5 if quick else 2.0)
     figs.append(Figure("cellio", "Net F/T records received / s (1 kHz emulator)", rate, "1/s", "records sent / s",
                        rate * sent / max(got, 1), better="higher"))

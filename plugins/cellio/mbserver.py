@@ -17,6 +17,18 @@ requests and has no gateway codes for a wrong unit id. Per request (MBAP + PDU):
 * a write from a client address not in the write allow-list: ``0x90, 0x01`` (the function is not
   allowed to that client);
 * several requests in one TCP segment are answered in order, each.
+
+Bounded per connection and in count (the figures: docs/register_map.md, "Connections"):
+
+* a frame (MBAP header and PDU) must be complete within ``frame_timeout_s`` (2 s) of its first byte,
+  or the connection is closed: a half header holds nothing;
+* a connection with no request for ``idle_timeout_s`` (30 s) is closed (the PC's client reconnects on
+  its next request);
+* at most ``max_clients`` (64) connections at once; a new one beyond that closes the connection that
+  has waited longest for its next request, those that never sent a complete request first, so idle or
+  half-open sockets cannot lock a client out. Only when every connection is mid-request is the new one
+  closed unanswered;
+* a reply the client does not take within ``frame_timeout_s`` closes the connection.
 """
 
 from __future__ import annotations
@@ -26,14 +38,16 @@ import contextlib
 import ipaddress
 import struct
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 
 MBAP = struct.Struct(">HHHB")  # transaction id, protocol id, length (unit + PDU), unit id
 FC_READ_HOLDING, FC_WRITE_MULTIPLE = 3, 16
 ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE = 0x01, 0x02, 0x03
 GATEWAY_PATH_UNAVAILABLE, GATEWAY_NO_RESPONSE = 0x0A, 0x0B
 MAX_READ, MAX_WRITE = 125, 123
-MAX_CLIENTS = 16
-FRAME_TIMEOUT_S = 2.0  # the rest of a frame must follow its header within this
+MAX_CLIENTS = 64  # connections served at once; a new one beyond this replaces the longest idle
+FRAME_TIMEOUT_S = 2.0  # a frame must be complete within this of its first byte; a reply taken within it
+IDLE_TIMEOUT_S = 30.0  # a connection without a request for this long is closed
 LOOPBACK_CLIENTS = ("127.0.0.0/8", "::1/128")
 
 
@@ -57,6 +71,15 @@ def client_filter(networks: list[str] | tuple[str, ...]) -> Callable[[str], bool
     return allowed
 
 
+@dataclass
+class _Conn:
+    writer: asyncio.StreamWriter
+    task: asyncio.Task | None
+    last_s: float  # when it was accepted or its last reply was sent (loop time)
+    served: int = 0  # complete requests answered
+    busy: bool = False  # a complete request is being answered
+
+
 class HoldingRegisterServer:
     """Registers ``lo .. lo + n - 1`` of unit ``unit_id`` over Modbus/TCP.
 
@@ -67,7 +90,8 @@ class HoldingRegisterServer:
 
     def __init__(self, unit_id: int, lo: int, n: int, *, write_allowed: Callable[[str], bool],
                  before_reply: Callable[..., Awaitable[int | None]] | None = None,
-                 on_write: Callable[[], None] | None = None):
+                 on_write: Callable[[], None] | None = None, max_clients: int = MAX_CLIENTS,
+                 frame_timeout_s: float = FRAME_TIMEOUT_S, idle_timeout_s: float = IDLE_TIMEOUT_S):
         self.unit_id = unit_id
         self.lo, self.n = lo, n
         self.regs = [0] * n
@@ -75,8 +99,9 @@ class HoldingRegisterServer:
         self.before_reply = before_reply
         self.on_write = on_write
         self._server: asyncio.AbstractServer | None = None
-        self._writers: set[asyncio.StreamWriter] = set()
-        self._tasks: set[asyncio.Task] = set()
+        self.max_clients, self.frame_timeout_s, self.idle_timeout_s = max_clients, frame_timeout_s, idle_timeout_s
+        self._conns: dict[asyncio.StreamWriter, _Conn] = {}
+        self.evicted = self.refused = self.timed_out = 0  # connections closed by the limits (tests, benchmarks)
         self.port = 0
 
     # ------------------------------------------------------------------ image
@@ -95,41 +120,82 @@ class HoldingRegisterServer:
     async def stop(self) -> None:
         if self._server is not None:
             self._server.close()
-        for w in list(self._writers):
-            w.close()
-        for t in list(self._tasks):
-            t.cancel()
-        if self._tasks:
-            await asyncio.gather(*self._tasks, return_exceptions=True)
+        conns = list(self._conns.values())
+        self._conns.clear()
+        for c in conns:
+            c.writer.close()
+            if c.task is not None:
+                c.task.cancel()
+        tasks = [c.task for c in conns if c.task is not None]
+        if tasks:
+            await asyncio.gather(*tasks, return_exceptions=True)
         if self._server is not None:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._server.wait_closed(), 1.0)
 
+    def connections(self) -> int:
+        return len(self._conns)
+
+    def _make_room(self) -> bool:
+        """Close the connection that waited longest for its next request (never-served ones first) when the
+        limit is reached; False when every connection is mid-request."""
+        if len(self._conns) < self.max_clients:
+            return True
+        idle = [c for c in self._conns.values() if not c.busy]
+        if not idle:
+            return False
+        victim = min(idle, key=lambda c: (c.served > 0, c.last_s))
+        self._drop(victim)
+        self.evicted += 1
+        return True
+
+    def _drop(self, conn: _Conn) -> None:
+        self._conns.pop(conn.writer, None)
+        conn.writer.close()  # its task reads the end of the stream and returns
+
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        if len(self._writers) >= MAX_CLIENTS:
+        loop = asyncio.get_running_loop()
+        if not self._make_room():
+            self.refused += 1
             writer.close()
             return
-        self._writers.add(writer)
-        task = asyncio.current_task()
-        if task is not None:
-            self._tasks.add(task)
+        conn = _Conn(writer, asyncio.current_task(), loop.time())
+        self._conns[writer] = conn
         peer = writer.get_extra_info("peername")
         host = peer[0] if isinstance(peer, tuple) else ""
         try:
             while True:
-                header = await reader.readexactly(MBAP.size)
-                tid, proto, length, unit = MBAP.unpack(header)
-                if proto != 0 or not 2 <= length <= 254:
-                    return  # cannot be delimited: drop the connection
-                pdu = await asyncio.wait_for(reader.readexactly(length - 1), FRAME_TIMEOUT_S)
+                try:
+                    async with asyncio.timeout(self.idle_timeout_s):
+                        first = await reader.readexactly(1)
+                except TimeoutError:
+                    self.timed_out += 1
+                    return
+                try:
+                    async with asyncio.timeout(self.frame_timeout_s):
+                        header = first + await reader.readexactly(MBAP.size - 1)
+                        tid, proto, length, unit = MBAP.unpack(header)
+                        if proto != 0 or not 2 <= length <= 254:
+                            return  # cannot be delimited: drop the connection
+                        pdu = await reader.readexactly(length - 1)
+                except TimeoutError:
+                    self.timed_out += 1
+                    return  # a half frame: its sender is gone or stalling
+                conn.busy = True
                 reply = await self.handle(unit, pdu, host)
                 writer.write(MBAP.pack(tid, 0, len(reply) + 1, unit) + reply)
-                await writer.drain()
-        except (asyncio.IncompleteReadError, ConnectionError, TimeoutError):
+                try:
+                    async with asyncio.timeout(self.frame_timeout_s):
+                        await writer.drain()
+                except TimeoutError:
+                    self.timed_out += 1
+                    return  # the client does not take its replies
+                conn.busy, conn.served, conn.last_s = False, conn.served + 1, loop.time()
+        except (asyncio.IncompleteReadError, ConnectionError):
             return
         finally:
-            self._writers.discard(writer)
-            self._tasks.discard(task)
+            if self._conns.get(writer) is conn:
+                del self._conns[writer]
             writer.close()
 
     async def handle(self, unit: int, pdu: bytes, host: str) -> bytes:
