@@ -2,16 +2,23 @@
 
 Routes: ``/`` the page (no external resources), ``/events`` the event stream (``state`` whenever the state
 changed, at most ``rate_hz`` times a second; ``wrench`` with the samples queued since the last send; ``end``
-when the run is over), ``/state`` the state as JSON. Read-only; a request whose Host is not this machine's
-loopback name is refused while bound to loopback (DNS rebinding). :meth:`DashboardServer.close` stops the
-listener, ends every stream and joins every thread it started.
+when the run is over), ``/state`` the state as JSON. Read-only; a request whose Host is not a loopback
+name (``localhost``, ``127.0.0.1``, ``[::1]``) or the bound host is refused while bound to loopback (DNS
+rebinding).
+
+Bounded per request, not per recv: the request line and headers must arrive within ``REQUEST_DEADLINE_S``
+of the connection, and a response other than the event stream must be taken within the same deadline; each
+write of the stream within ``SOCKET_TIMEOUT_S``. :meth:`DashboardServer.close` stops the listener, shuts
+every connection (a dripping client included) and joins the threads for at most ``CLOSE_JOIN_S``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import socket
+import sys
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -24,17 +31,55 @@ from .model import LiveModel
 
 MAX_STREAMS = 16  # concurrent event streams; more get 503
 HEARTBEAT_S = 5.0  # an SSE comment keeps proxies and the browser's connection check happy
-SOCKET_TIMEOUT_S = 2.0  # a client that neither sends its request nor reads its stream is let go
-LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]", "::1")
+SOCKET_TIMEOUT_S = 2.0  # each write of the event stream must be taken within this
+REQUEST_DEADLINE_S = 2.0  # request line and headers, and a response other than the stream, within this
+CLOSE_JOIN_S = 1.0  # close() waits at most this for the threads once every connection is shut
+LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]")
 
 
 def page_html() -> bytes:
     return resources.files(__package__).joinpath("page.html").read_bytes()
 
 
+def host_allowed(header: str | None, names: tuple[str, ...]) -> bool:
+    """A ``Host`` header naming one of ``names`` exactly (lower case; an IPv6 address in brackets), with or
+    without a port; an absent header (an HTTP/1.0 client; a browser always sends one) is allowed."""
+    if header is None:
+        return True
+    host = header.strip().lower()
+    if host.startswith("["):
+        name, _, rest = host.partition("]")
+        name += "]"
+        port = rest[1:] if rest.startswith(":") else None if not rest else "bad"
+    else:
+        name, sep, port_text = host.partition(":")
+        port = port_text if sep else None
+    if port is not None and not (port.isdigit() and 0 < int(port) < 65536):
+        return False
+    return name in names
+
+
+class _DeadlineReader(io.RawIOBase):
+    """A socket's reads that all end by ``deadline`` (monotonic s): a client dripping its request byte by byte
+    is cut off there, whatever the pause between its bytes."""
+
+    def __init__(self, sock: socket.socket, deadline: float):
+        self.sock, self.deadline = sock, deadline
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buf) -> int:
+        left = self.deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError("request not complete within its deadline")
+        self.sock.settimeout(left)
+        return self.sock.recv_into(buf)
+
+
 class _Server(ThreadingHTTPServer):
-    daemon_threads = False  # handler threads are joined by server_close (block_on_close)
-    block_on_close = True
+    daemon_threads = True  # close() shuts every connection and joins the threads with a time limit
+    block_on_close = False
     request_queue_size = 16
 
     def __init__(self, addr: Address, dashboard: DashboardServer):
@@ -47,6 +92,23 @@ class _Server(ThreadingHTTPServer):
         TCPServer.server_bind(self)
         self.server_name, self.server_port = str(self.server_address[0]), int(self.server_address[1])
 
+    def process_request(self, request, client_address) -> None:
+        thread = threading.Thread(target=self.process_request_thread, args=(request, client_address),
+                                  name=f"dashboard-request-{client_address[1]}", daemon=True)
+        if not self.dashboard.enter_connection(thread, request):
+            self.shutdown_request(request)  # closing: not served
+            return
+        thread.start()
+
+    def shutdown_request(self, request) -> None:
+        self.dashboard.leave_connection(request)
+        super().shutdown_request(request)
+
+    def handle_error(self, request, client_address) -> None:
+        if isinstance(sys.exc_info()[1], OSError):
+            return  # a client that went away or was cut off at its deadline: nothing to tell the run
+        super().handle_error(request, client_address)
+
 
 class _Handler(BaseHTTPRequestHandler):
     server: _Server
@@ -57,7 +119,15 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the stdlib's signature
         pass  # quiet: the run's own output is what the terminal shows
 
+    def setup(self) -> None:
+        super().setup()
+        self.deadline = time.monotonic() + REQUEST_DEADLINE_S
+        self.rfile.close()  # the stdlib's reader, replaced by one with the request's deadline
+        self.rfile = io.BufferedReader(_DeadlineReader(self.connection, self.deadline))
+
     def _send(self, code: int, body: bytes, ctype: str) -> None:
+        # sendall's timeout bounds the whole write: the response is taken within the request's deadline
+        self.connection.settimeout(max(0.05, self.deadline - time.monotonic()))
         self.send_response(code)
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
@@ -69,11 +139,7 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _host_ok(self) -> bool:
         dash = self.server.dashboard
-        if not dash.address.loopback:
-            return True
-        host = (self.headers.get("Host") or "").strip().lower()
-        name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
-        return not name or name in LOOPBACK_HOSTS or name.startswith("127.")
+        return not dash.address.loopback or host_allowed(self.headers.get("Host"), dash.host_names)
 
     def do_HEAD(self) -> None:
         self.do_GET()
@@ -103,6 +169,7 @@ class _Handler(BaseHTTPRequestHandler):
             return
         model = dash.model
         q = model.add_client()
+        self.connection.settimeout(SOCKET_TIMEOUT_S)  # the stream lasts the run; each write is bounded
         try:
             self.send_response(200)
             self.send_header("Content-Type", "text/event-stream; charset=utf-8")
@@ -157,7 +224,9 @@ class DashboardServer:
         self.page = page_html()
         self.closing = threading.Event()
         self._streams: set[socket.socket] = set()
+        self._conns: dict[socket.socket, threading.Thread] = {}
         self._lock = threading.Lock()
+        self.host_names = names_for(address)
         try:
             self._server = _Server(address, self)
         except OSError as exc:
@@ -169,6 +238,21 @@ class DashboardServer:
         self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.1},
                                         name=f"dashboard-{self.port}", daemon=True)
         self._thread.start()
+
+    def enter_connection(self, thread: threading.Thread, conn: socket.socket) -> bool:
+        with self._lock:
+            if self.closing.is_set():
+                return False
+            self._conns[conn] = thread
+            return True
+
+    def leave_connection(self, conn: socket.socket) -> None:
+        with self._lock:
+            self._conns.pop(conn, None)
+
+    def connections(self) -> int:
+        with self._lock:
+            return len(self._conns)
 
     def enter_stream(self, conn: socket.socket) -> bool:
         with self._lock:
@@ -183,7 +267,9 @@ class DashboardServer:
 
     def close(self, flush_s: float = 0.5) -> None:
         """Let open pages receive the last state and ``end`` (up to ``flush_s``), then stop: listener closed,
-        every connection shut, every thread joined. Idempotent."""
+        every connection shut (a stream, a client still dripping its request), the threads joined for at most
+        ``CLOSE_JOIN_S``. Returns within ``flush_s`` + the accept loop's 0.1 s poll + ``CLOSE_JOIN_S``
+        whatever the clients do. Idempotent."""
         if self.closing.is_set():
             return
         deadline = time.monotonic() + flush_s
@@ -191,10 +277,21 @@ class DashboardServer:
             time.sleep(0.02)
         self.closing.set()
         self._server.shutdown()  # serve_forever returns within its poll interval
+        self._server.server_close()  # the listener
         with self._lock:
-            streams = list(self._streams)
-        for conn in streams:  # a stream blocked on a slow reader ends now, not at its socket timeout
+            conns = dict(self._conns)
+        for conn in conns:  # a blocked read or write of a handler returns now
             with contextlib.suppress(OSError):
                 conn.shutdown(socket.SHUT_RDWR)
-        self._server.server_close()  # joins the handler threads
-        self._thread.join(timeout=5.0)
+        join_by = time.monotonic() + CLOSE_JOIN_S
+        for thread in [*conns.values(), self._thread]:
+            thread.join(timeout=max(0.0, join_by - time.monotonic()))
+
+
+def names_for(address: Address) -> tuple[str, ...]:
+    """The Host names the page answers to while bound to loopback: the loopback names and the bound host."""
+    names = list(LOOPBACK_HOSTS)
+    for name in (address.host, address.ip):
+        name = name.lower()
+        names.append(f"[{name}]" if ":" in name else name)
+    return tuple(dict.fromkeys(names))
