@@ -179,7 +179,8 @@ def test_box_that_never_streams_times_out():
 
 @pytest.mark.parametrize("xml, msg", [
     ("<netft><cfgcpt>1000000</cfgcpt></netft>", "element <cfgcpf> is missing"),
-    ("<netft><cfgcpf>-5</cfgcpf><cfgcpt>1</cfgcpt></netft>", "<cfgcpf> is '-5', expected a positive"),
+    ("<netft><cfgcpf>-5</cfgcpf><cfgcpt>1</cfgcpt></netft>",
+     "<cfgcpf> is '-5', expected counts per unit from 1 to 1e\\+09"),
     ("<netft><cfgcpf>", "not valid XML"),
 ])
 def test_bad_netftapi2_xml_is_named(xml, msg):

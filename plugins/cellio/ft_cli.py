@@ -15,6 +15,8 @@ import numpy as np
 
 from pipeline_core.errors import InfrastructureError, Issue, UserInputError
 
+from .netft_config import COUNTS_PER_UNIT_RANGE
+
 AXES = ("fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm")
 MAX_SCRIPT_ROWS = 100_000
 MAX_SAMPLES = 1_000_000
@@ -67,9 +69,10 @@ def load_script(path: str):
               help="HTTP port of netftapi2.xml and the settings pages (0 = ephemeral; a real box uses 80)")
 @click.option("--force-units", type=click.Choice(["N", "lbf", "kgf"]), default="N", show_default=True)
 @click.option("--torque-units", type=click.Choice(["Nm", "Nmm", "lbf-in"]), default="Nm", show_default=True)
-@click.option("--counts-per-force", type=click.FloatRange(1, 1e9), default=1_000_000.0, show_default=True,
-              help="cfgcpf: counts per force unit")
-@click.option("--counts-per-torque", type=click.FloatRange(1, 1e9), default=1_000_000.0, show_default=True,
+@click.option("--counts-per-force", type=click.FloatRange(*COUNTS_PER_UNIT_RANGE), default=1_000_000.0,
+              show_default=True, help="cfgcpf: counts per force unit")
+@click.option("--counts-per-torque", type=click.FloatRange(*COUNTS_PER_UNIT_RANGE), default=1_000_000.0,
+              show_default=True,
               help="cfgcpt: counts per torque unit")
 @click.option("--rate-hz", type=click.IntRange(1, 7000), default=1000, show_default=True,
               help="RDT output rate (comrdtrate; the settings page can change it)")
@@ -122,11 +125,12 @@ def split_address(text: str, default_port: int = 49152) -> tuple[str, int]:
     return host, default_port
 
 
-def read_samples(sensor, n: int, timeout_s: float) -> np.ndarray:
-    """``n`` distinct records (by sequence number) from a started sensor."""
+def read_samples(sensor, n: int, timeout_s: float, deadline: float | None = None) -> np.ndarray:
+    """``n`` distinct records (by sequence number) from a started sensor, by ``deadline`` (monotonic s;
+    default ``timeout_s`` from now)."""
     out: list[np.ndarray] = []
     last = None
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + timeout_s if deadline is None else deadline
     while len(out) < n:
         if time.monotonic() > deadline:
             raise InfrastructureError(f"{sensor.label}: {len(out)} of {n} records within {timeout_s:.1f} s")
@@ -150,7 +154,7 @@ def ft() -> None:
               help="the box's web server (netftapi2.xml)")
 @click.option("--samples", type=click.IntRange(1, MAX_SAMPLES), default=1000, show_default=True)
 @click.option("--timeout-s", type=click.FloatRange(0.1, 600), default=10.0, show_default=True,
-              help="give up if the samples take longer")
+              help="give up if the box's configuration, the stream's start and the samples together take longer")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
               help="also write the figures to this file")
 def ft_read(address: str, http_port: int, samples: int, timeout_s: float, json_out: str | None) -> None:
@@ -158,12 +162,17 @@ def ft_read(address: str, http_port: int, samples: int, timeout_s: float, json_o
     from pipeline_core.engine import write_atomic
 
     from .netft import NetFtSensor
-    from .params import NetFtParams
+    from .params import MAX_HTTP_TIMEOUT_S, NetFtParams
 
     host, port = split_address(address)
-    sensor = NetFtSensor(NetFtParams(host=host, port=port, http_port=http_port))
+    deadline = time.monotonic() + timeout_s
+    start_s = min(NetFtParams.model_fields["start_timeout_s"].default, timeout_s / 4)
+    # the configuration fetch (one request) and the first record leave the rest of --timeout-s to the samples
+    http_s = min(MAX_HTTP_TIMEOUT_S, timeout_s - start_s)
+    sensor = NetFtSensor(NetFtParams(host=host, port=port, http_port=http_port, http_timeout_s=http_s,
+                                     start_timeout_s=start_s))
     try:
-        data = read_samples(sensor, samples, timeout_s)
+        data = read_samples(sensor, samples, timeout_s, deadline)
         cfg = sensor.config
         status = sensor.read().status
     finally:

@@ -7,23 +7,36 @@ Fields used (as the box publishes them): ``cfgcpf`` / ``cfgcpt`` counts per forc
 (dx;dy;dz;rx;ry;rz in ``scfgtdu`` / ``scfgtau``); ``cfgmr`` the calibration's rating per axis (box units);
 ``comrdtrate`` the RDT output rate (Hz); ``setuserfilter`` the low-pass filter setting (0 = none);
 ``runstat`` the status word. ``comm.cgi?comrdtrate=N`` and ``setting.cgi?setuserfilter=N`` change them.
+
+Every request to the box (connect, request, status line, headers and body) ends within its ``timeout_s``
+as a whole: a box, or something in its place, that drips its answer is given up at that deadline. Counts
+per force and torque outside ``COUNTS_PER_UNIT_RANGE`` are refused.
 """
 
 from __future__ import annotations
 
 import contextlib
+import http.client
 import math
-import urllib.error
+import socket
+import time
 import urllib.parse
-import urllib.request
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from pipeline_core.errors import InfrastructureError, UserInputError
+from pipeline_core.netio import deadline_file
 
 MAX_XML_BYTES = 1 << 20
+#: plausible counts per force / torque unit (cfgcpf, cfgcpt). ATI's boxes publish a whole number of
+#: counts (a 32-bit unsigned integer in the calibration record; 1000000 in the manuals' examples) and
+#: stream each axis as a 32-bit signed count: above 1e9 counts per unit the stream could not carry even
+#: ±2.1 units, so every real load would saturate or read as nearly 0; below 1 count per unit one count
+#: would be more than a whole unit (N, lbf, N·m) of resolution. The emulator's CLI takes the same range.
+COUNTS_PER_UNIT_RANGE = (1.0, 1e9)
 LBF_N = 4.4482216152605
 KGF_N = 9.80665
 INCH_M = 0.0254
@@ -91,13 +104,64 @@ class BoxConfig:
                 "user_filter": self.user_filter, "rating_n_nm": None if self.rating is None else list(self.rating)}
 
 
+class _DeadlineSocket:
+    """The socket an ``http.client`` connection talks through, every send and read ending by ``deadline``."""
+
+    def __init__(self, sock: socket.socket, deadline: float):
+        self._sock, self.deadline = sock, deadline
+
+    def sendall(self, data: Any) -> None:
+        self._sock.settimeout(max(1e-3, self.deadline - time.monotonic()))
+        self._sock.sendall(data)
+
+    def makefile(self, mode: str, *args: Any, **kwargs: Any) -> Any:
+        return deadline_file(self._sock, self.deadline)
+
+    def close(self) -> None:
+        pass  # http.client closes its connection before the body is read; fetch() closes the socket after
+
+
+class _Connection(http.client.HTTPConnection):
+    def __init__(self, host: str, port: int | None, deadline: float):
+        super().__init__(host, port, timeout=max(1e-3, deadline - time.monotonic()))
+        self.deadline = deadline
+        self.raw: socket.socket | None = None
+
+    def connect(self) -> None:
+        super().connect()
+        self.raw = self.sock
+        self.sock = _DeadlineSocket(self.raw, self.deadline)
+
+
 def fetch(url: str, timeout_s: float) -> bytes:
+    """The body of ``GET url`` (http only), all of it within ``timeout_s``; InfrastructureError otherwise."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme != "http" or not parts.hostname:
+        raise UserInputError(f"Net F/T configuration {url}: expected an http:// address of the box")
+    hint = "give counts_per_force and counts_per_torque in the recipe or check the box address"
+    conn = _Connection(parts.hostname, parts.port, time.monotonic() + timeout_s)
     try:
-        with urllib.request.urlopen(url, timeout=timeout_s) as resp:  # the configured box (recipe or --address)
-            return resp.read(MAX_XML_BYTES)
-    except (urllib.error.URLError, OSError) as exc:
-        raise InfrastructureError(f"Net F/T configuration {url}: cannot fetch ({exc}); give counts_per_force "
-                                  f"and counts_per_torque in the recipe or check the box address") from None
+        path = parts.path or "/"
+        conn.request("GET", f"{path}?{parts.query}" if parts.query else path, headers={"Connection": "close"})
+        resp = conn.getresponse()
+        body = resp.read(MAX_XML_BYTES + 1)
+        status, reason = resp.status, resp.reason
+    except TimeoutError:
+        raise InfrastructureError(f"Net F/T configuration {url}: no complete answer within {timeout_s:g} s "
+                                  f"(connect, headers and body); {hint}") from None
+    except (OSError, http.client.HTTPException) as exc:
+        raise InfrastructureError(f"Net F/T configuration {url}: cannot fetch ({exc or type(exc).__name__}); "
+                                  f"{hint}") from None
+    finally:
+        conn.close()
+        if conn.raw is not None:
+            conn.raw.close()
+    if status != 200:
+        raise InfrastructureError(f"Net F/T configuration {url}: the box answered HTTP {status} {reason}; {hint}")
+    if len(body) > MAX_XML_BYTES:
+        raise InfrastructureError(f"Net F/T configuration {url}: more than {MAX_XML_BYTES} bytes, not a "
+                                  f"netftapi2.xml")
+    return body
 
 
 def _numbers(text: str, n: int, url: str, tag: str) -> tuple[float, ...]:
@@ -126,9 +190,11 @@ def parse_config(body: bytes, url: str) -> BoxConfig:
             value = float(raw[tag])
         except ValueError:
             value = float("nan")
-        if not math.isfinite(value) or value <= 0:
-            raise InfrastructureError(f"Net F/T configuration {url}: <{tag}> is {raw[tag]!r}, "
-                                      f"expected a positive number of counts per unit")
+        lo, hi = COUNTS_PER_UNIT_RANGE
+        if not lo <= value <= hi:  # NaN fails too
+            raise InfrastructureError(f"Net F/T configuration {url}: <{tag}> is {raw[tag]!r}, expected counts "
+                                      f"per unit from {lo:g} to {hi:g} (the box's calibration is wrong or this "
+                                      f"is not a Net F/T box)")
         counts.append(value)
     fu = _unit(raw, "scfgfu", "cfgfu", FORCE_CODES, url, "force")
     tu = _unit(raw, "scfgtu", "cfgtu", TORQUE_CODES, url, "torque")

@@ -10,6 +10,7 @@ from pydantic import Field, model_validator
 from pipeline_core.variant import StrictModel
 
 from .mbserver import LOOPBACK_CLIENTS
+from .netft_config import COUNTS_PER_UNIT_RANGE
 from .regmap import RegisterMap
 
 #: a dead peer must be reported within this (issue 7 §4; pymodbus defaults take ~12 s)
@@ -131,20 +132,26 @@ def bind_problem(host: str, allowed: bool, option: str) -> str | None:
             f"set {option} to bind it")
 
 
+MAX_HTTP_TIMEOUT_S = 10.0  # the longest a request to the Net F/T box may take
+
+
 class NetFtParams(StrictModel):
     """ATI Net F/T box streaming RDT over UDP, configured from its netftapi2.xml."""
 
     host: str = Field(description="IP address of the Net F/T box")
     port: int = Field(49152, ge=1, le=65535, description="RDT UDP port")
     http_port: int = Field(80, ge=1, le=65535, description="the box's web server (netftapi2.xml, CGI pages)")
-    counts_per_force: float | None = Field(None, gt=0, description="cfgcpf; None = read netftapi2.xml")
-    counts_per_torque: float | None = Field(None, gt=0, description="cfgcpt; None = read netftapi2.xml")
+    counts_per_force: float | None = Field(None, ge=COUNTS_PER_UNIT_RANGE[0], le=COUNTS_PER_UNIT_RANGE[1],
+                                           description="cfgcpf (1..1e9); None = read netftapi2.xml")
+    counts_per_torque: float | None = Field(None, ge=COUNTS_PER_UNIT_RANGE[0], le=COUNTS_PER_UNIT_RANGE[1],
+                                            description="cfgcpt (1..1e9); None = read netftapi2.xml")
     force_units: str = Field("N", description="with both counts given (no HTTP): the box's force unit "
                              "(N, lbf, klbf, kN, kgf, gf); otherwise read from the box")
     torque_units: str = Field("N-m", description="with both counts given (no HTTP): the box's torque unit "
                               "(N-m, N-mm, lbf-in, lbf-ft, kgf-cm, kN-m); otherwise read from the box")
     config_url: str | None = Field(None, description="default http://HOST:HTTP_PORT/netftapi2.xml")
-    http_timeout_s: float = Field(1.0, gt=0, le=10, description="timeout of each HTTP request to the box")
+    http_timeout_s: float = Field(1.0, gt=0, le=MAX_HTTP_TIMEOUT_S, description="each HTTP request to the box "
+                                  "as a whole (connect, headers and body) ends within this")
     rdt_rate_hz: int | None = Field(None, ge=1, le=7000, description="set the box's RDT output rate "
                                     "(comm.cgi comrdtrate) at start when it differs; None: leave it")
     user_filter: int | None = Field(None, ge=0, le=20, description="set the box's low-pass filter setting "

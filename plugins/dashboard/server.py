@@ -15,7 +15,6 @@ every connection (a dripping client included) and joins the threads for at most 
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import socket
 import sys
@@ -25,6 +24,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from socketserver import TCPServer
 from typing import Any
+
+from pipeline_core.netio import deadline_file
 
 from .address import Address, bind_error
 from .model import LiveModel
@@ -57,24 +58,6 @@ def host_allowed(header: str | None, names: tuple[str, ...]) -> bool:
     if port is not None and not (port.isdigit() and 0 < int(port) < 65536):
         return False
     return name in names
-
-
-class _DeadlineReader(io.RawIOBase):
-    """A socket's reads that all end by ``deadline`` (monotonic s): a client dripping its request byte by byte
-    is cut off there, whatever the pause between its bytes."""
-
-    def __init__(self, sock: socket.socket, deadline: float):
-        self.sock, self.deadline = sock, deadline
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, buf) -> int:
-        left = self.deadline - time.monotonic()
-        if left <= 0:
-            raise TimeoutError("request not complete within its deadline")
-        self.sock.settimeout(left)
-        return self.sock.recv_into(buf)
 
 
 class _Server(ThreadingHTTPServer):
@@ -123,7 +106,7 @@ class _Handler(BaseHTTPRequestHandler):
         super().setup()
         self.deadline = time.monotonic() + REQUEST_DEADLINE_S
         self.rfile.close()  # the stdlib's reader, replaced by one with the request's deadline
-        self.rfile = io.BufferedReader(_DeadlineReader(self.connection, self.deadline))
+        self.rfile = deadline_file(self.connection, self.deadline)
 
     def _send(self, code: int, body: bytes, ctype: str) -> None:
         # sendall's timeout bounds the whole write: the response is taken within the request's deadline
