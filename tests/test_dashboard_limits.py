@@ -18,7 +18,13 @@ from test_dashboard_run import _line_engine
 from earphone_plugins.dashboard import server as server_mod
 from earphone_plugins.dashboard.address import parse_address
 from earphone_plugins.dashboard.model import LiveModel
-from earphone_plugins.dashboard.server import CLOSE_JOIN_S, REQUEST_DEADLINE_S, DashboardServer, host_allowed
+from earphone_plugins.dashboard.server import (
+    CLOSE_JOIN_S,
+    MAX_CONNECTIONS,
+    REQUEST_DEADLINE_S,
+    DashboardServer,
+    host_allowed,
+)
 
 REQUEST = b"GET /state HTTP/1.0\r\nHost: 127.0.0.1\r\nX-Slow: " + b"a" * 4096
 
@@ -95,6 +101,28 @@ def test_a_dripped_request_is_cut_off_at_the_request_deadline_and_others_are_ser
         assert served.connections() == 0
     finally:
         drip.close()
+
+
+def test_more_clients_than_the_limit_evict_the_oldest_and_a_page_is_still_served(served, monkeypatch):
+    monkeypatch.setattr(server_mod, "REQUEST_DEADLINE_S", 60.0)  # the drippers would stay but for the limit
+    drip = Drippers(served.port, MAX_CONNECTIONS + 8)
+    try:
+        deadline = time.monotonic() + 5
+        while served.evicted < 8 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert served.evicted == 8 and served.connections() == MAX_CONNECTIONS
+        assert http_get(served.port, "/state")[0] == 200  # evicts one more dripper
+        assert served.evicted == 9 and served.connections() <= MAX_CONNECTIONS
+        assert _wait(lambda: len(drip.ended) >= 9, 3.0) and set(drip.ended) >= set(range(9)), drip.ended
+    finally:
+        drip.close()
+
+
+def _wait(cond, within_s: float) -> bool:
+    deadline = time.monotonic() + within_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return cond()
 
 
 def test_close_returns_within_its_bound_while_clients_drip_and_a_stream_stalls(served, monkeypatch):

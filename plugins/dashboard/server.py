@@ -8,7 +8,8 @@ rebinding).
 
 Bounded per request, not per recv: the request line and headers must arrive within ``REQUEST_DEADLINE_S``
 of the connection, and a response other than the event stream must be taken within the same deadline; each
-write of the stream within ``SOCKET_TIMEOUT_S``. :meth:`DashboardServer.close` stops the listener, shuts
+write of the stream within ``SOCKET_TIMEOUT_S``. At most ``MAX_CONNECTIONS`` at once: a new one beyond
+that shuts the oldest that is not a stream. :meth:`DashboardServer.close` stops the listener, shuts
 every connection (a dripping client included) and joins the threads for at most ``CLOSE_JOIN_S``.
 """
 
@@ -31,6 +32,7 @@ from .address import Address, bind_error
 from .model import LiveModel
 
 MAX_STREAMS = 16  # concurrent event streams; more get 503
+MAX_CONNECTIONS = 64  # connections at once; a new one beyond this shuts the oldest that is not a stream
 HEARTBEAT_S = 5.0  # an SSE comment keeps proxies and the browser's connection check happy
 SOCKET_TIMEOUT_S = 2.0  # each write of the event stream must be taken within this
 REQUEST_DEADLINE_S = 2.0  # request line and headers, and a response other than the stream, within this
@@ -63,7 +65,7 @@ def host_allowed(header: str | None, names: tuple[str, ...]) -> bool:
 class _Server(ThreadingHTTPServer):
     daemon_threads = True  # close() shuts every connection and joins the threads with a time limit
     block_on_close = False
-    request_queue_size = 16
+    request_queue_size = 64
 
     def __init__(self, addr: Address, dashboard: DashboardServer):
         self.address_family = addr.family
@@ -207,7 +209,8 @@ class DashboardServer:
         self.page = page_html()
         self.closing = threading.Event()
         self._streams: set[socket.socket] = set()
-        self._conns: dict[socket.socket, threading.Thread] = {}
+        self._conns: dict[socket.socket, threading.Thread] = {}  # in the order they came
+        self.evicted = 0
         self._lock = threading.Lock()
         self.host_names = names_for(address)
         try:
@@ -226,6 +229,15 @@ class DashboardServer:
         with self._lock:
             if self.closing.is_set():
                 return False
+            if len(self._conns) >= MAX_CONNECTIONS:
+                # the oldest request still being read or answered makes room (streams are limited apart)
+                oldest = next((c for c in self._conns if c not in self._streams), None)
+                if oldest is None:
+                    return False
+                del self._conns[oldest]
+                with contextlib.suppress(OSError):
+                    oldest.shutdown(socket.SHUT_RDWR)  # its thread returns at once
+                self.evicted += 1
             self._conns[conn] = thread
             return True
 
