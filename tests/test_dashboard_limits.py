@@ -14,6 +14,7 @@ import time
 import pytest
 from dashboard_helpers import assert_closed, http_get
 from test_dashboard_run import _line_engine
+from wire_helpers import wait_until
 
 from earphone_plugins.dashboard import server as server_mod
 from earphone_plugins.dashboard.address import parse_address
@@ -95,10 +96,7 @@ def test_a_dripped_request_is_cut_off_at_the_request_deadline_and_others_are_ser
         assert drip.wait_all_ended(REQUEST_DEADLINE_S + 3.0), drip.ended
         # each byte came well within any per-recv timeout; the whole request had REQUEST_DEADLINE_S
         assert all(REQUEST_DEADLINE_S - 0.3 < t < REQUEST_DEADLINE_S + 1.5 for t in drip.ended.values()), drip.ended
-        deadline = time.monotonic() + 2
-        while served.connections() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert served.connections() == 0
+        assert wait_until(lambda: served.connections() == 0, 2.0)
     finally:
         drip.close()
 
@@ -107,22 +105,13 @@ def test_more_clients_than_the_limit_evict_the_oldest_and_a_page_is_still_served
     monkeypatch.setattr(server_mod, "REQUEST_DEADLINE_S", 60.0)  # the drippers would stay but for the limit
     drip = Drippers(served.port, MAX_CONNECTIONS + 8)
     try:
-        deadline = time.monotonic() + 5
-        while served.evicted < 8 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert wait_until(lambda: served.evicted >= 8, 5.0)
         assert served.evicted == 8 and served.connections() == MAX_CONNECTIONS
         assert http_get(served.port, "/state")[0] == 200  # evicts one more dripper
         assert served.evicted == 9 and served.connections() <= MAX_CONNECTIONS
-        assert _wait(lambda: len(drip.ended) >= 9, 3.0) and set(drip.ended) >= set(range(9)), drip.ended
+        assert wait_until(lambda: len(drip.ended) >= 9, 3.0) and set(drip.ended) >= set(range(9)), drip.ended
     finally:
         drip.close()
-
-
-def _wait(cond, within_s: float) -> bool:
-    deadline = time.monotonic() + within_s
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return cond()
 
 
 def test_close_returns_within_its_bound_while_clients_drip_and_a_stream_stalls(served, monkeypatch):
@@ -132,9 +121,7 @@ def test_close_returns_within_its_bound_while_clients_drip_and_a_stream_stalls(s
     stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     stalled.sendall(b"GET /events HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
     try:
-        deadline = time.monotonic() + 5
-        while (served.model.clients == 0 or served.connections() < 21) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert wait_until(lambda: served.model.clients and served.connections() >= 21, 5.0)
         assert served.model.clients == 1 and served.connections() == 21
         served.model.finish()
         t0 = time.monotonic()

@@ -11,6 +11,7 @@ import time
 
 import pytest
 from pymodbus.client import ModbusTcpClient
+from wire_helpers import wait_until
 
 from benchmarks.bench_cellio import concurrent_reads
 from earphone_plugins.cellio.mbserver import MAX_CLIENTS
@@ -78,9 +79,7 @@ def test_a_full_server_of_idle_and_half_header_sockets_still_serves_a_pymodbus_c
         assert all(_closed_by_server(s, 2.0) for s in hogs[:5])  # the oldest hogs made the room
         # more hogs evict hogs (never served), not the client that was served
         hogs += _sockets(port, 20, b"")
-        deadline = time.monotonic() + 5
-        while server.evicted < 25 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert wait_until(lambda: server.evicted >= 25, 5.0)
         assert server.evicted == 25
         assert _reads_ok(client) == 10 and client.connected
     finally:

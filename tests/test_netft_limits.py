@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
+from wire_helpers import wait_until
 
 from earphone_plugins.cellio.netft import NetFtSensor
 from earphone_plugins.cellio.netft_config import fetch
@@ -84,20 +85,13 @@ def box():
     b.close()
 
 
-def _wait_for(cond, within_s: float) -> bool:
-    deadline = time.monotonic() + within_s
-    while not cond() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return cond()
-
-
 def test_a_dripping_configuration_page_is_given_up_at_the_request_deadline(box):
     t0 = time.monotonic()
     with pytest.raises(InfrastructureError, match=r"no complete answer within 1 s \(connect, headers and body\)"):
         fetch(box.url, 1.0)
     took = time.monotonic() - t0
     assert 0.9 < took < 1.5, took
-    assert _wait_for(lambda: box.stayed_s, 2.0) and box.stayed_s[0] < 1.6  # the client hung up
+    assert wait_until(lambda: box.stayed_s, 2.0) and box.stayed_s[0] < 1.6  # the client hung up
 
 
 def test_the_sensor_gives_up_a_dripping_box_within_http_timeout_s(box):
@@ -113,7 +107,7 @@ def test_ft_read_ends_within_timeout_s_when_the_configuration_drips(box):
     assert r.returncode == 3, r.stderr
     assert "no complete answer within" in r.stderr and "Traceback" not in r.stderr
     # measured at the box, not including the process's start: the fetch's share of --timeout-s 2
-    assert _wait_for(lambda: box.stayed_s, 2.0) and box.stayed_s[0] < 2.5, box.stayed_s
+    assert wait_until(lambda: box.stayed_s, 2.0) and box.stayed_s[0] < 2.5, box.stayed_s
 
 
 @pytest.mark.parametrize("cpf, cpt", [("1e300", "1000000"), ("1000000", "1e-320"), ("0.5", "1000000"),
