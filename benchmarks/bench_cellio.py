@@ -111,22 +111,40 @@ def concurrent_reads(port: int, address: int, count: int, clients: int, reads: i
 
 
 def server_throughput(clients: int, reads: int) -> tuple[float, int, float, int]:
-    """Reads/s of the simulated master PLC with ``clients`` concurrent clients and with one (same reads in
-    all), and the errors of each."""
-    from earphone_plugins.cellio.params import SimBehaviour
-    from earphone_plugins.cellio.regmap import RegisterMap
-    from earphone_plugins.cellio.simcell import SimCell
+    """Reads/s of the simulated master PLC (``pipeline serve sim-cell``, a process of its own, as a PLC is
+    another machine) with ``clients`` concurrent clients and with one (same reads in all), and the errors
+    of each."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    regmap = RegisterMap()
-    cell = SimCell(regmap, SimBehaviour(brace_delay_s=0.0, brace_interval_s=0.0, scan_travel_s=0.0)).start()
+    from earphone_plugins.cellio.regmap import RegisterMap
+
+    lo, n = RegisterMap().block_pdu("master")
+    proc = subprocess.Popen([str(Path(sys.executable).with_name("pipeline")), "serve", "sim-cell"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        lo, n = regmap.block_pdu("master")
-        port = cell.ports["master"]
+        assert proc.stdout is not None
+        port = None
+        for line in proc.stdout:  # the master's address comes first
+            m = re.match(r"master PLC: 127\.0\.0\.1:(\d+) ", line)
+            if m:
+                port = int(m.group(1))
+                break
+        if port is None:
+            raise RuntimeError("pipeline serve sim-cell printed no master address")
         one_done, one_err, one_wall = concurrent_reads(port, lo, n, 1, clients * reads)
         many_done, many_err, many_wall = concurrent_reads(port, lo, n, clients, reads)
         return many_done / many_wall, many_err, one_done / one_wall, one_err
     finally:
-        cell.close()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def dead_peer_s(timeout_s: float, retries: int) -> float:
