@@ -74,7 +74,6 @@ def client_filter(networks: list[str] | tuple[str, ...]) -> Callable[[str], bool
 @dataclass
 class _Conn:
     writer: asyncio.StreamWriter
-    task: asyncio.Task | None
     last_s: float  # when it was accepted or its last reply was sent (loop time)
     served: int = 0  # complete requests answered
     busy: bool = False  # a complete request is being answered
@@ -100,7 +99,8 @@ class HoldingRegisterServer:
         self.on_write = on_write
         self._server: asyncio.AbstractServer | None = None
         self.max_clients, self.frame_timeout_s, self.idle_timeout_s = max_clients, frame_timeout_s, idle_timeout_s
-        self._conns: dict[asyncio.StreamWriter, _Conn] = {}
+        self._conns: dict[asyncio.StreamWriter, _Conn] = {}  # counted against max_clients
+        self._tasks: set[asyncio.Task] = set()  # every connection's task, an evicted one until it has ended
         self.evicted = self.refused = self.timed_out = 0  # connections closed by the limits (tests, benchmarks)
         self.port = 0
 
@@ -120,13 +120,12 @@ class HoldingRegisterServer:
     async def stop(self) -> None:
         if self._server is not None:
             self._server.close()
-        conns = list(self._conns.values())
-        self._conns.clear()
-        for c in conns:
+        for c in list(self._conns.values()):
             c.writer.close()
-            if c.task is not None:
-                c.task.cancel()
-        tasks = [c.task for c in conns if c.task is not None]
+        self._conns.clear()
+        tasks = list(self._tasks)
+        for t in tasks:
+            t.cancel()
         if tasks:
             await asyncio.gather(*tasks, return_exceptions=True)
         if self._server is not None:
@@ -159,7 +158,10 @@ class HoldingRegisterServer:
             self.refused += 1
             writer.close()
             return
-        conn = _Conn(writer, asyncio.current_task(), loop.time())
+        task = asyncio.current_task()
+        if task is not None:
+            self._tasks.add(task)
+        conn = _Conn(writer, loop.time())
         self._conns[writer] = conn
         peer = writer.get_extra_info("peername")
         host = peer[0] if isinstance(peer, tuple) else ""
@@ -196,6 +198,8 @@ class HoldingRegisterServer:
         finally:
             if self._conns.get(writer) is conn:
                 del self._conns[writer]
+            if task is not None:
+                self._tasks.discard(task)
             writer.close()
 
     async def handle(self, unit: int, pdu: bytes, host: str) -> bytes:
