@@ -72,8 +72,7 @@ def load_script(path: str):
 @click.option("--counts-per-force", type=click.FloatRange(*COUNTS_PER_UNIT_RANGE), default=1_000_000.0,
               show_default=True, help="cfgcpf: counts per force unit")
 @click.option("--counts-per-torque", type=click.FloatRange(*COUNTS_PER_UNIT_RANGE), default=1_000_000.0,
-              show_default=True,
-              help="cfgcpt: counts per torque unit")
+              show_default=True, help="cfgcpt: counts per torque unit")
 @click.option("--rate-hz", type=click.IntRange(1, 7000), default=1000, show_default=True,
               help="RDT output rate (comrdtrate; the settings page can change it)")
 @click.option("--wrench", "wrench", default="0,0,0,0,0,0", show_default=True,
