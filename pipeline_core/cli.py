@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -157,18 +158,27 @@ def _load(recipe: str, overrides: tuple[str, ...] = ()) -> LoadedRecipe:
 def run(recipe: str, out_dir: str | None, seed: int | None, overrides: tuple[str, ...], dashboard: str | None,
         dashboard_allow_remote: bool) -> None:
     """Run RECIPE end to end and write OUT/report.json."""
+    from .ending import RunInterrupted, Signals
     from .engine import Engine
 
-    loaded = _load(recipe, overrides)
-    out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
-    options: dict[str, Any] = {}
-    if dashboard is not None:
-        options["dashboard"] = dashboard
-        options["dashboard_allow_remote"] = dashboard_allow_remote
-    code, report = Engine(loaded, get_plugins(), out, seed, run_options=options).run()
-    _print_report(report, out)
-    if code not in (0, 1) and report.get("failure"):
-        err_console.print(f"error: {report['failure']}", markup=False, highlight=False)
+    with Signals() as signals:  # the engine handles the signals while it runs; here, those before and after
+        try:
+            loaded = _load(recipe, overrides)
+            out = Path(out_dir) if out_dir else Path("runs") / loaded.recipe.name
+            options: dict[str, Any] = {}
+            if dashboard is not None:
+                options["dashboard"] = dashboard
+                options["dashboard_allow_remote"] = dashboard_allow_remote
+            engine = Engine(loaded, get_plugins(), out, seed, run_options=options)
+            signals.defer()
+        except RunInterrupted as exc:
+            err_console.print(f"error: {exc} before the run started: nothing run, nothing written", markup=False)
+            sys.exit(exc.exit_code)
+        code, report = engine.run()
+        with contextlib.suppress(OSError):  # a closed terminal (SIGHUP): report.json is written, the code stands
+            _print_report(report, out)
+            if code not in (0, 1) and report.get("failure"):
+                err_console.print(f"error: {report['failure']}", markup=False, highlight=False)
     sys.exit(code)
 
 

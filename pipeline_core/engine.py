@@ -7,7 +7,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, replace
@@ -19,8 +18,10 @@ import numpy as np
 
 from . import __version__
 from .artifacts import StageArtifacts
+from .ending import Signals, describe, ending_of, make_temp, remove_stale_temps
 from .errors import (
     EXIT_FAILED,
+    EXIT_INFRA,
     EXIT_OK,
     ArtifactAccessError,
     InfrastructureError,
@@ -38,14 +39,17 @@ from .registry import StageInfo
 #: 2: ``metrics`` added; ``theta_deg`` and ``max_abs_wrench`` are written by the phase executor's plugin.
 #: Line runs (a ``line:`` block) add ``cycles`` (one entry per brace) and the line plugin's ``line`` object.
 REPORT_SCHEMA_VERSION = 2
+#: ``ending.run_end_hooks`` of the report.json written before the run-end hooks (the final one drops it)
+HOOKS_UNFINISHED = "not finished: the process ended while they ran"
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written."""
+    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written. The
+    temporary's name carries this process's pid: one a SIGKILL left is removed later (:mod:`.ending`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = make_temp(path)
     try:
         with os.fdopen(fd, mode) as fh:
             fh.write(data)
@@ -252,7 +256,12 @@ class Engine:
 
     def run(self) -> tuple[int, dict[str, Any]]:
         """Run the recipe (one cycle, or one per brace in line mode); return (exit code, report).
-        Writes ``out_dir/report.json`` atomically."""
+        Writes ``out_dir/report.json`` atomically, however the run ends (:mod:`.ending`): a stage failure, a
+        fault, any exception, SIGTERM, SIGHUP or SIGINT; not bad input found mid-run (exit 2)."""
+        with Signals() as signals:
+            return self._run(signals)
+
+    def _run(self, signals: Signals) -> tuple[int, dict[str, Any]]:
         recipe = self.loaded.recipe
         hook = self.plugins.pm.hook
         ctx: RunContext | None = None
@@ -262,29 +271,39 @@ class Engine:
         self._stage_objects = {}
         line = recipe.line
         first = line.first_brace if line is not None else 0
+        during = "start (backends)"
+        remove_stale_temps(self.out_dir)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.out_dir / "report.json")  # a previous run's: never taken for this one's
         try:
             with contextlib.ExitStack() as stack:
-                backends = self.build_backends(stack)
-                ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
-                                 human_report=self.human_report, run_options=self.run_options,
-                                 cycle_index=first)
-                ctx.state.cycle_index = first
-                if recipe.guard is not None:
-                    ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
-                    ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
-                hook.pipeline_run_start(context=ctx)
-                ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
-                for i in range(line.braces if line is not None else 1):
-                    if i:
-                        ctx.cycles.append(ctx.state)
-                        ctx.state = RunState(cycle_index=first + i)
-                        ctx.cycle_index = first + i
-                    failed = self._run_cycle(ctx, line is not None)
-                    if failed is not None and (isinstance(failed, SafetyStop) or line is None
-                                               or line.on_failure == "stop"):
-                        raise failed
-                if ctx.state.success is None:
-                    ctx.state.success = True
+                try:
+                    backends = self.build_backends(stack)
+                    ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
+                                     human_report=self.human_report, run_options=self.run_options,
+                                     cycle_index=first)
+                    ctx.state.cycle_index = first
+                    if recipe.guard is not None:
+                        ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
+                        ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
+                    during = "start (run-start hooks)"
+                    hook.pipeline_run_start(context=ctx)
+                    ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
+                    during = "stages"
+                    for i in range(line.braces if line is not None else 1):
+                        if i:
+                            ctx.cycles.append(ctx.state)
+                            ctx.state = RunState(cycle_index=first + i)
+                            ctx.cycle_index = first + i
+                        failed = self._run_cycle(ctx, line is not None)
+                        if failed is not None and (isinstance(failed, SafetyStop) or line is None
+                                                   or line.on_failure == "stop"):
+                            raise failed
+                    if ctx.state.success is None:
+                        ctx.state.success = True
+                    during = "closing the backends"
+                finally:
+                    signals.defer()  # closing the backends (the PLC told the job's result) is never cut short
         except StageFailed as exc:
             error, code = exc, EXIT_FAILED
             if ctx:
@@ -301,19 +320,54 @@ class Engine:
             raise  # bad input found mid-run (a data file): exit 2, no report written
         except PipelineError as exc:
             error, code = exc, exc.exit_code
-        except KeyboardInterrupt as exc:
-            error, code = exc, 130
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a signal (RunInterrupted), any error: reported
+            error, code = exc, EXIT_INFRA
+        if error is not None and during == "stages" and ctx is not None:
+            during = _failed_stage(ctx.state) or during
         if ctx is not None:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
                 code = EXIT_FAILED
         report = self._report(ctx, error, time.perf_counter() - t_run)
+        report["ending"] = ending_of(error, signals.first, code, during)
+        report["failure"] = describe(report["ending"]) or report["failure"]
         if ctx is not None:
-            ctx.stage = None
-            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
-            hook.pipeline_run_end(context=ctx, report=report)
-        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+            # written before the run-end hooks too, so a SIGKILL while they draw leaves a complete report
+            report["exit_code"] = report["ending"]["exit_code"]
+            self._write_report({**report, "ending": {**report["ending"], "run_end_hooks": HOOKS_UNFINISHED}})
+            if signals.first is not None:
+                ctx.human_report = False  # stopped from outside: end now, no plots or recording
+            report = self._run_end(ctx, report, signals)
+        code = report["exit_code"] = report["ending"]["exit_code"]
+        remove_stale_temps(self.out_dir)  # a report writer's child killed mid-write
+        self._write_report(report)
         return code, report
+
+    def _write_report(self, report: dict[str, Any]) -> None:
+        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+
+    def _run_end(self, ctx: RunContext, report: dict[str, Any], signals: Signals) -> dict[str, Any]:
+        """The run-end hooks (reports for people, the live page): a signal, the run's first or a second one,
+        cuts them short; an error in them ends the run as that error would. The run's own outcome stays in
+        ``success`` (and ``ending.outcome`` when the hooks changed the ending). Then signals are deferred
+        until report.json is written."""
+        ctx.stage = None
+        signals.arm()
+        cut: BaseException | None = None
+        try:
+            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
+            self.plugins.pm.hook.pipeline_run_end(context=ctx, report=report)
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - report.json is written whatever a hook raises
+            cut = exc
+        signals.defer()
+        prior = report["ending"]
+        if cut is not None:
+            prior["run_end_hooks"] = f"cut short by {type(cut).__name__}: {cut}"
+        if prior["exit_code"] in (EXIT_OK, EXIT_FAILED) and (cut is not None or signals.first is not None):
+            ending = ending_of(cut, signals.first, EXIT_INFRA, "the run-end hooks (report files)")
+            report["ending"] = {**ending, "outcome": prior["cause"], "run_end_hooks": prior.get("run_end_hooks")}
+            report["failure"] = "; ".join(t for t in (report["failure"], describe(ending)) if t) or None
+        return report
 
     def _run_cycle(self, ctx: RunContext, line_mode: bool) -> StageFailed | SafetyStop | None:
         """One pass of the stage chain on ``ctx.state``, then ``pipeline_cycle_end``. In line mode a failed
@@ -452,6 +506,11 @@ class Engine:
                              "phases": c.phases, "safety_events": c.safety_events, "extra": c.extra}
                             for c in cycles]
         return report
+
+
+def _failed_stage(st: RunState) -> str | None:
+    """``stage NAME`` of the stage row that holds the error, if one does."""
+    return next((f"stage {r['name']}" for r in reversed(st.stages) if "error" in r), None)
 
 
 def _cycle_s(st: RunState) -> float | None:

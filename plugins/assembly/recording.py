@@ -17,11 +17,12 @@ from __future__ import annotations
 import contextlib
 import os
 import shlex
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pipeline_core.ending import make_temp
 
 RRD_NAME = "run.rrd"
 RRD_SCAN_POINTS = 60_000
@@ -166,7 +167,7 @@ def write_recording(run, force_limit_n: float | None = None) -> dict[str, str]:
     import rerun as rr
 
     out = Path(run.out_dir) / RRD_NAME
-    fd, tmp = tempfile.mkstemp(prefix=f".{RRD_NAME}.", suffix=".tmp", dir=run.out_dir)
+    fd, tmp = make_temp(out)  # .run.rrd.<pid>.<random>.tmp: one a SIGKILL left, the next run here removes
     os.close(fd)
     rec = rr.RecordingStream("earphone-cell", recording_id=f"{run.report.get('recipe')}-seed{run.report.get('seed')}",
                              send_properties=False)

@@ -4,15 +4,20 @@
 Same files, same content as drawing them one after the other; on a machine with two or more cores the wall
 is the longer half, not the sum. Where ``fork`` is not available (or with one core) the plots are drawn here.
 The child writes each PNG atomically and exits with ``os._exit`` (no atexit handlers, no flushing of this
-process's buffers); a child that fails leaves nothing half-written and the plots are drawn here instead.
+process's buffers); a child that fails leaves nothing half-written and the plots are drawn here instead. The
+child dies with this process (parent-death signal) and takes the default action on SIGTERM, SIGHUP and SIGINT;
+this process kills it when the recording or the wait ends with an error or a signal.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
+
+from pipeline_core.ending import HANDLED_SIGNALS, die_with_parent, end_child
 
 
 def _fork_ok() -> bool:
@@ -27,11 +32,15 @@ def _draw_in_child(run) -> int | None:
         return None
     sys.stdout.flush()
     sys.stderr.flush()
+    parent = os.getpid()
     pid = os.fork()
     if pid:
         return pid
     code = 1
     try:
+        for sig in HANDLED_SIGNALS:  # not the run's handlers: a signal to the process group ends the child
+            signal.signal(sig, signal.SIG_DFL)
+        die_with_parent(parent)  # a killed run's child writes nothing more into its folder
         from pipeline_core.engine import write_atomic
 
         images = make_plots(run)
@@ -45,11 +54,11 @@ def _draw_in_child(run) -> int | None:
         os._exit(code)
 
 
-def _collect(run, pid: int | None) -> dict[str, bytes] | None:
-    """The child's plots (written), or None: not forked or the child failed (then ``write_report`` draws)."""
+def _collect(run, status: int | None) -> dict[str, bytes] | None:
+    """The child's plots (written), or None: not forked (``status`` None) or the child failed (then
+    ``write_report`` draws)."""
     listing = Path(run.out_dir) / ".plots"
-    if pid is not None:
-        _, status = os.waitpid(pid, 0)
+    if status is not None:
         if os.waitstatus_to_exitcode(status) == 0 and listing.exists():
             names = [n for n in listing.read_text().splitlines() if n]
             listing.unlink()
@@ -67,10 +76,12 @@ def write_report_files(run, force_limit_n: float | None) -> dict[str, Any]:
     pid = _draw_in_child(run)
     try:
         recording = write_recording(run, force_limit_n)
-    except BaseException:
+        status = None if pid is None else os.waitpid(pid, 0)[1]
+    except BaseException:  # a signal, an error: the child ends now, not after its plots
         if pid is not None:
-            os.waitpid(pid, 0)
+            end_child(pid)
+            (Path(run.out_dir) / ".plots").unlink(missing_ok=True)
         raise
-    images = _collect(run, pid)
+    images = _collect(run, status)
     files = write_report(run, recording, images)
     return {**files, "recording": recording}

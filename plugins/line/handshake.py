@@ -12,6 +12,8 @@ from pipeline_core.variant import StrictModel
 
 #: ``result_code`` of a completed cycle that failed (stage failure or protective stop)
 RESULT_FAILED = 1
+#: ``result_code`` of a job whose cycle was aborted (docs/register_map.md: 65535, the run ended with an error)
+RESULT_ABORTED = 0xFFFF
 
 
 class PublishParams(StrictModel):
@@ -35,21 +37,30 @@ def make_publish(params: PublishParams, ctx: Any) -> PublishStage:
 
 
 def report_result(ctx: Any, success: bool, error: BaseException | None) -> None:
-    """Tell the master PLC how the job's assembly ended, for recipes that assemble (have a phase executor).
-    An aborted cycle (any other error), or a recipe that only scans, is left to the link's close, which
-    reports the job as ABORTED (65535)."""
+    """Tell the master PLC how the job's assembly ended, for recipes that assemble (have a phase executor):
+    a completed cycle its outcome; an aborted one (a fault, any exception, a signal) ``RESULT_ABORTED``,
+    best effort (a link that is down keeps the run's own error; the link's close tries once more). A recipe
+    that only scans is left to the link's close, which reports the job as ABORTED (65535)."""
     plc = ctx.plc
     if plc is None or "job" not in ctx.artifacts:
         return
     if not any(st.kind == "phase_executor" for st in ctx.recipe.stages):
         return
-    if error is not None and not isinstance(error, (StageFailed, SafetyStop)):
-        return
     job = int(ctx.artifacts["job"])
+    line = ctx.state.extra.setdefault("line", {})
+    if error is not None and not isinstance(error, (StageFailed, SafetyStop)):
+        try:
+            plc.report_result(job, False, RESULT_ABORTED)
+        except Exception as exc:  # noqa: BLE001 - the run ends with its own error; this one is reported
+            line["result_reported"] = {"job": job, "success": False, "code": RESULT_ABORTED,
+                                       "error": f"{type(exc).__name__}: {exc}"}
+            return
+        line["result_reported"] = {"job": job, "success": False, "code": RESULT_ABORTED}
+        return
     try:
         plc.report_result(job, bool(success), 0 if success else RESULT_FAILED)
     except PipelineError:
         raise
     except Exception as exc:
         raise InfrastructureError(f"PLC report_result for job {job} failed: {exc}") from exc
-    ctx.state.extra.setdefault("line", {})["result_reported"] = {"job": job, "success": bool(success)}
+    line["result_reported"] = {"job": job, "success": bool(success)}

@@ -10,6 +10,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline_core.ending import die_with_parent
 from pipeline_core.errors import InfrastructureError
 
 
@@ -17,39 +18,6 @@ class LocalParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     jobs: int = Field(0, ge=0, description="worker processes (0: one per core)")
-
-
-PARENT_POLL_S = 0.5
-
-
-def die_with_parent(parent_pid: int) -> None:
-    """Pool initializer: this worker ends when the sweep that started it ends, even by SIGKILL.
-
-    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; everywhere: a daemon thread that polls
-    ``os.getppid()`` and exits the worker once it no longer is ``parent_pid``."""
-    import signal
-    import sys
-    import threading
-    import time
-
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent_pid:  # the parent died before the signal was armed
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(PARENT_POLL_S)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="sweep-parent-watch", daemon=True).start()
 
 
 class LocalExecutor:
