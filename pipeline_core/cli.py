@@ -1,5 +1,6 @@
 """The ``pipeline`` command. Exit codes: 0 ok, 1 assembly failed or guard stopped,
-2 invalid input (nothing run, nothing written), 3 infrastructure fault."""
+2 invalid input (nothing run, nothing written), 3 infrastructure fault or unexpected exception,
+128 + N stopped by signal N (:mod:`.ending`)."""
 
 from __future__ import annotations
 

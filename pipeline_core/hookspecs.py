@@ -134,11 +134,13 @@ def pipeline_cycle_end(context: RunContext, success: bool, failure: str | None,
 
 @hookspec
 def pipeline_run_end(context: RunContext, report: dict[str, Any]) -> None:
-    """Called once with the finished report dict, just before ``report.json`` is written.
+    """Called once with the finished report dict, after the backends closed, just before ``report.json``
+    is written the last time (a first version, without what these hooks add, is written before them).
 
     Always called once the run started, also after a stage failure, a safety stop, a backend
-    fault or Ctrl-C; not when bad input found mid-run (a data file) aborts it with exit 2,
-    since nothing is written then. A reporter may add keys to
+    fault, any exception or a signal; not when bad input found mid-run (a data file) aborts it with exit 2,
+    since nothing is written then. After a signal ``context.human_report`` is false (draw nothing for
+    people) and a further signal cuts the hooks short. A reporter may add keys to
     ``report['extra']`` or write its own files into ``context.out_dir`` (atomically).
     Returns nothing.
     """

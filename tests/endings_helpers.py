@@ -138,6 +138,19 @@ class Run:
             return False
         return True
 
+    def others(self) -> list[int]:
+        """The pids of the run's group other than the run itself (Linux /proc): its forked children."""
+        pids = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            pid = int(stat.parent.name)
+            if int(fields[2]) == self.proc.pid and pid != self.proc.pid and fields[0] != "Z":
+                pids.append(pid)
+        return pids
+
     def kill(self) -> None:
         if self.group_alive():
             os.killpg(self.proc.pid, signal.SIGKILL)

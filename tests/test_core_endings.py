@@ -86,6 +86,20 @@ def test_a_signal_during_the_scan_ends_with_128_plus_n_a_report_and_the_plc_told
     aborted(plc)
 
 
+def test_line_mode_a_signal_in_the_second_brace_keeps_the_first(tmp_path):
+    """A line of three braces stopped in the second brace's scan: report.json has the first brace's cycle,
+    the second as not finished, the line's summary; exit 143."""
+    out = tmp_path / "run"
+    run = Run(SCAN, "--out", str(out), *FAST, "--set", "line.braces=3", "--set", "line.exchange_s=0")
+    run.wait_for("stage_start scan 1")
+    time.sleep(0.3)
+    res = run.send(signal.SIGTERM, timeout_s=30)
+    assert res.after_s < SIGNAL_BOUND_S
+    report = ended(run, out, 143, "signal")
+    assert [(c["brace"], c["success"]) for c in report["cycles"]] == [(0, True), (1, None)]
+    assert report["ending"]["during"] == "stage scan" and report["line"]["braces"] == 2
+
+
 def test_sigterm_while_the_backends_start_and_before_the_run(tmp_path):
     """During the backends' construction (MuJoCo's import, the world): a report, no stage run. Before the run
     (the CLI loading the recipe and plugins): exit 143 with a message, nothing written."""
@@ -147,7 +161,10 @@ def test_sigkill_while_the_report_is_drawn_leaves_no_writer_and_the_next_run_cle
     out = tmp_path / "run"
     run = Run(ASSEMBLY, "--out", str(out), *FAST)
     run.wait_for("run_end")
-    time.sleep(0.3)
+    deadline = time.monotonic() + 60.0
+    while not run.others() and time.monotonic() < deadline:  # the plot child forked, drawing
+        time.sleep(0.01)
+    assert run.others(), "no plot child was forked"
     run.proc.send_signal(signal.SIGKILL)
     run.wait(10)
     deadline = time.monotonic() + 2.0

@@ -79,6 +79,7 @@ def run_batch(job: tuple[str, list[str], list[Trial], str | bool | None]) -> lis
     kept) with its report.html and recording, else each run folder is removed after its row is made and
     nothing is drawn for people (``human_report`` false: no plots, no recording)."""
     from pipeline_core.check import metric_value
+    from pipeline_core.ending import EXIT_SIGNAL_BASE, RunInterrupted
     from pipeline_core.engine import Engine
     from pipeline_core.errors import EXIT_INVALID
     from pipeline_core.plugins import get_plugins
@@ -103,6 +104,8 @@ def run_batch(job: tuple[str, list[str], list[Trial], str | bool | None]) -> lis
         finally:
             if not keep:
                 shutil.rmtree(out, ignore_errors=True)
+        if code > EXIT_SIGNAL_BASE:  # stopped by a signal: the sweep stops too, the trial is not recorded (resume)
+            raise RunInterrupted(code - EXIT_SIGNAL_BASE)
         if loaded is None:  # its input files failed the check: the metric columns are the recipe's all the same
             loaded = load_recipe(recipe, plugins.registry, overrides_of(t, base), check_files=False)
         rows.append({
