@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -159,7 +160,7 @@ def _load(recipe: str, overrides: tuple[str, ...] = ()) -> LoadedRecipe:
 def run(recipe: str, out_dir: str | None, seed: int | None, overrides: tuple[str, ...], dashboard: str | None,
         dashboard_allow_remote: bool) -> None:
     """Run RECIPE end to end and write OUT/report.json."""
-    from .ending import RunInterrupted, Signals
+    from .ending import EXIT_SIGNAL_BASE, RunInterrupted, Signals
     from .engine import Engine
 
     with Signals() as signals:  # the engine handles the signals while it runs; here, those before and after
@@ -180,6 +181,11 @@ def run(recipe: str, out_dir: str | None, seed: int | None, overrides: tuple[str
             _print_report(report, out)
             if code not in (0, 1) and report.get("failure"):
                 err_console.print(f"error: {report['failure']}", markup=False, highlight=False)
+    if code > EXIT_SIGNAL_BASE:  # stopped from outside: end now, whatever thread a cut-short hook left running
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
     sys.exit(code)
 
 

@@ -49,6 +49,7 @@ class Marks:
     @hookimpl(tryfirst=True)
     def pipeline_run_end(self, context, report):
         mark("run_end")
+        maybe_raise("run_end", "")
 
 build = E.Engine.build_backends
 def build_backends(self, stack):

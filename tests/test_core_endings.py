@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import time
 from pathlib import Path
 
@@ -100,6 +101,25 @@ def test_line_mode_a_signal_in_the_second_brace_keeps_the_first(tmp_path):
     assert report["ending"]["during"] == "stage scan" and report["line"]["braces"] == 2
 
 
+def test_sigterm_twice_with_a_live_page_open_ends_within_the_bound(tmp_path):
+    """A page streaming the run's events, SIGTERM during the scan and again as the run ends: the second cuts
+    the run-end hooks short (the page's close among them) and the process still ends at once."""
+    out = tmp_path / "run"
+    run = Run(SCAN, "--out", str(out), *FAST, "--dashboard", "127.0.0.1:0")
+    run.wait_for("stage_start scan 0")
+    url = next(line for line in run.lines if line.startswith("dashboard: live page at "))
+    port = int(url.split("http://127.0.0.1:")[1].split("/")[0])
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as page:
+        page.sendall(f"GET /events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
+        assert page.recv(100).startswith(b"HTTP/1.")
+        time.sleep(0.3)
+        run.proc.send_signal(signal.SIGTERM)
+        run.wait_for("run_end", timeout_s=SIGNAL_BOUND_S)
+        res = run.send(signal.SIGTERM, timeout_s=SIGNAL_BOUND_S)
+    report = ended(run, out, 143, "signal")
+    assert report["ending"]["during"] == "stage scan" and res.after_s < SIGNAL_BOUND_S
+
+
 def test_sigterm_while_the_backends_start_and_before_the_run(tmp_path):
     """During the backends' construction (MuJoCo's import, the world): a report, no stage run. Before the run
     (the CLI loading the recipe and plugins): exit 143 with a message, nothing written."""
@@ -135,6 +155,20 @@ def test_an_unexpected_exception_or_memoryerror_ends_with_3_a_report_and_the_plc
     assert f"error: {report['failure']}" in res.stderr
     assert report["metrics"]["scan_points"]["value"] > 1000  # what was measured before the error
     aborted(plc, report["extra"]["scan"]["job"])
+
+
+def test_an_error_in_a_run_end_hook_ends_with_3_and_keeps_the_outcome(tmp_path):
+    out = tmp_path / "run"
+    run = Run(SCAN, "--out", str(out), *FAST, env={"ENDINGS_RAISE": "run_end::error"})
+    res = run.wait(120)
+    assert res.returncode == 3, res.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["exit_code"] == 3 and report["success"] is True
+    ending = report["ending"]
+    assert (ending["cause"], ending["outcome"], ending["during"]) == ("exception", "completed",
+                                                                       "the run-end hooks (report files)")
+    assert ending["run_end_hooks"] == "cut short by RuntimeError: injected at run_end of "
+    assert "Traceback" not in res.stderr and not run.group_alive() and temp_files(out) == []
 
 
 def test_sigterm_during_the_executor_tells_the_plc_aborted_and_ends_fast(tmp_path, plc):
