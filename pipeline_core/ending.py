@@ -20,11 +20,12 @@ import sys
 import tempfile
 import threading
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from .errors import EXIT_FAILED, EXIT_INFRA, PipelineError, SafetyStop, StageFailed
+from .errors import EXIT_FAILED, EXIT_INFRA, EXIT_OK, PipelineError, SafetyStop, StageFailed
 
 #: exit code of a run stopped by signal N: 128 + N (SIGHUP 129, SIGINT 130, SIGTERM 143), as a shell reports it
 EXIT_SIGNAL_BASE = 128
@@ -134,6 +135,33 @@ def describe(ending: dict[str, Any]) -> str | None:
         where = f" at {ending['traceback'][-1]}" if ending.get("traceback") else ""
         return f"unexpected {ending['error']}{where} during {ending['during']} (traceback in report.json)"
     return None
+
+
+def failed_stage(stage_rows: list[dict[str, Any]]) -> str | None:
+    """``stage NAME`` of the last stage row that holds an error, if one does."""
+    return next((f"stage {r['name']}" for r in reversed(stage_rows) if "error" in r), None)
+
+
+def run_end_hooks(report: dict[str, Any], signals: Signals, call: Callable[[], None]) -> dict[str, Any]:
+    """Run the run-end hooks (``call``: reports for people, the live page) with signals armed: a signal, the
+    run's first or a second one, cuts them short; an error in them ends the run as that error would (the
+    run's own outcome stays in ``success`` and in ``ending.outcome``). Signals are deferred afterwards, until
+    report.json is written."""
+    signals.arm()
+    cut: BaseException | None = None
+    try:
+        call()
+    except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - report.json is written whatever a hook raises
+        cut = exc
+    signals.defer()
+    prior = report["ending"]
+    if cut is not None:
+        prior["run_end_hooks"] = f"cut short by {type(cut).__name__}: {cut}"
+    if prior["exit_code"] in (EXIT_OK, EXIT_FAILED) and (cut is not None or signals.first is not None):
+        ending = ending_of(cut, signals.first, EXIT_INFRA, "the run-end hooks (report files)")
+        report["ending"] = {**ending, "outcome": prior["cause"], "run_end_hooks": prior.get("run_end_hooks")}
+        report["failure"] = "; ".join(t for t in (report["failure"], describe(ending)) if t) or None
+    return report
 
 
 # --------------------------------------------------------------------------- temporary files

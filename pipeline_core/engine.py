@@ -18,7 +18,7 @@ import numpy as np
 
 from . import __version__
 from .artifacts import StageArtifacts
-from .ending import Signals, describe, ending_of, make_temp, remove_stale_temps
+from .ending import Signals, describe, ending_of, failed_stage, make_temp, remove_stale_temps, run_end_hooks
 from .errors import (
     EXIT_FAILED,
     EXIT_INFRA,
@@ -272,12 +272,12 @@ class Engine:
         line = recipe.line
         first = line.first_brace if line is not None else 0
         during = "start (backends)"
-        remove_stale_temps(self.out_dir)
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.out_dir / "report.json")  # a previous run's: never taken for this one's
         try:
             with contextlib.ExitStack() as stack:
                 try:
+                    remove_stale_temps(self.out_dir)
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(self.out_dir / "report.json")  # a previous run's: never taken for this one's
                     backends = self.build_backends(stack)
                     ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
                                      human_report=self.human_report, run_options=self.run_options,
@@ -323,7 +323,7 @@ class Engine:
         except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a signal (RunInterrupted), any error: reported
             error, code = exc, EXIT_INFRA
         if error is not None and during == "stages" and ctx is not None:
-            during = _failed_stage(ctx.state) or during
+            during = failed_stage(ctx.state.stages) or during
         if ctx is not None:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
@@ -347,27 +347,14 @@ class Engine:
         write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
 
     def _run_end(self, ctx: RunContext, report: dict[str, Any], signals: Signals) -> dict[str, Any]:
-        """The run-end hooks (reports for people, the live page): a signal, the run's first or a second one,
-        cuts them short; an error in them ends the run as that error would. The run's own outcome stays in
-        ``success`` (and ``ending.outcome`` when the hooks changed the ending). Then signals are deferred
-        until report.json is written."""
+        """The run-end hooks, as :func:`.ending.run_end_hooks` runs them."""
         ctx.stage = None
-        signals.arm()
-        cut: BaseException | None = None
-        try:
+
+        def call() -> None:
             ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
             self.plugins.pm.hook.pipeline_run_end(context=ctx, report=report)
-        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - report.json is written whatever a hook raises
-            cut = exc
-        signals.defer()
-        prior = report["ending"]
-        if cut is not None:
-            prior["run_end_hooks"] = f"cut short by {type(cut).__name__}: {cut}"
-        if prior["exit_code"] in (EXIT_OK, EXIT_FAILED) and (cut is not None or signals.first is not None):
-            ending = ending_of(cut, signals.first, EXIT_INFRA, "the run-end hooks (report files)")
-            report["ending"] = {**ending, "outcome": prior["cause"], "run_end_hooks": prior.get("run_end_hooks")}
-            report["failure"] = "; ".join(t for t in (report["failure"], describe(ending)) if t) or None
-        return report
+
+        return run_end_hooks(report, signals, call)
 
     def _run_cycle(self, ctx: RunContext, line_mode: bool) -> StageFailed | SafetyStop | None:
         """One pass of the stage chain on ``ctx.state``, then ``pipeline_cycle_end``. In line mode a failed
@@ -506,11 +493,6 @@ class Engine:
                              "phases": c.phases, "safety_events": c.safety_events, "extra": c.extra}
                             for c in cycles]
         return report
-
-
-def _failed_stage(st: RunState) -> str | None:
-    """``stage NAME`` of the stage row that holds the error, if one does."""
-    return next((f"stage {r['name']}" for r in reversed(st.stages) if "error" in r), None)
 
 
 def _cycle_s(st: RunState) -> float | None:
