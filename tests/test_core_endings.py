@@ -21,6 +21,8 @@ from earphone_plugins.cellio.params import SimBehaviour
 from earphone_plugins.cellio.regmap import RegisterMap
 from earphone_plugins.cellio.simcell import SimCell
 from pipeline_core.ending import make_temp, remove_stale_temps
+from pipeline_core.engine import Engine
+from pipeline_core.recipe import load_recipe
 
 SCAN = str(ROOT / "recipes" / "sim_scan.yaml")
 ASSEMBLY = str(ROOT / "recipes" / "left_housing.yaml")
@@ -188,7 +190,7 @@ def test_sigterm_during_the_executor_tells_the_plc_aborted_and_ends_fast(tmp_pat
     assert not (out / "report.html").exists() and not (out / "run.rrd").exists()
 
 
-def test_sigkill_while_the_report_is_drawn_leaves_no_writer_and_the_next_run_cleans(tmp_path):
+def test_sigkill_while_the_report_is_drawn_leaves_no_writer_and_the_next_run_cleans(tmp_path, fixture_plugins):
     """SIGKILL as the run-end hooks draw: report.json (written before them) is complete, the forked plot child
     dies with its parent and writes nothing more; the next run in that folder removes the dead run's
     temporary files."""
@@ -216,9 +218,10 @@ def test_sigkill_while_the_report_is_drawn_leaves_no_writer_and_the_next_run_cle
     os.close(fd)
     Path(stale).rename(out / Path(stale).name.replace(f".{os.getpid()}.", ".999999999."))
     assert temp_files(out)
-    again = Run(SCAN, "--out", str(out), *FAST)
-    assert again.wait(120).returncode == 0
-    assert temp_files(out) == []
+    recipe = tmp_path / "grid.yaml"
+    recipe.write_text("schema_version: 2\nname: grid\nstages:\n  - {kind: scanner, plugin: grid_scan}\n")
+    code, _ = Engine(load_recipe(recipe, fixture_plugins.registry), fixture_plugins, out).run()
+    assert code == 0 and temp_files(out) == []
 
 
 def test_stale_temporaries_of_dead_writers_only_are_removed(tmp_path):
