@@ -38,13 +38,15 @@ def make_publish(params: PublishParams, ctx: Any) -> PublishStage:
 
 def report_result(ctx: Any, success: bool, error: BaseException | None) -> None:
     """Tell the master PLC how the job's assembly ended, for recipes that assemble (have a phase executor):
-    a completed cycle its outcome; an aborted one (a fault, any exception, a signal) ``RESULT_ABORTED``,
-    best effort (a link that is down keeps the run's own error; the link's close tries once more). A recipe
-    that only scans is left to the link's close, which reports the job as ABORTED (65535)."""
+    a completed cycle its outcome; one ended by a signal or an unexpected exception ``RESULT_ABORTED``, best
+    effort (a failure is recorded, the run keeps its own error). A fault (``PipelineError``: maybe the link
+    itself), or a recipe that only scans, is left to the link's close, which reports the job as ABORTED."""
     plc = ctx.plc
     if plc is None or "job" not in ctx.artifacts:
         return
     if not any(st.kind == "phase_executor" for st in ctx.recipe.stages):
+        return
+    if isinstance(error, PipelineError) and not isinstance(error, (StageFailed, SafetyStop)):
         return
     job = int(ctx.artifacts["job"])
     line = ctx.state.extra.setdefault("line", {})
