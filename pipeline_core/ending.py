@@ -137,11 +137,6 @@ def describe(ending: dict[str, Any]) -> str | None:
     return None
 
 
-def failed_stage(stage_rows: list[dict[str, Any]]) -> str | None:
-    """``stage NAME`` of the last stage row that holds an error, if one does."""
-    return next((f"stage {r['name']}" for r in reversed(stage_rows) if "error" in r), None)
-
-
 def run_end_hooks(report: dict[str, Any], signals: Signals, call: Callable[[], None]) -> dict[str, Any]:
     """Run the run-end hooks (``call``: reports for people, the live page) with signals armed: a signal, the
     run's first or a second one, cuts them short; an error in them ends the run as that error would (the

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import __version__
 from .artifacts import StageArtifacts
-from .ending import Signals, describe, ending_of, failed_stage, make_temp, remove_stale_temps, run_end_hooks
+from .ending import Signals, describe, ending_of, make_temp, remove_stale_temps, run_end_hooks
 from .errors import (
     EXIT_FAILED,
     EXIT_INFRA,
@@ -229,6 +229,7 @@ class Engine:
         self.human_report = human_report
         self.run_options = MappingProxyType(dict(run_options or {}))
         self._stage_objects: dict[str, Any] = {}
+        self._during = "start (backends)"
         self.plugins = plugins
         self.out_dir = Path(out_dir)
         self.seed = loaded.recipe.seed if seed is None else seed
@@ -271,7 +272,7 @@ class Engine:
         self._stage_objects = {}
         line = recipe.line
         first = line.first_brace if line is not None else 0
-        during = "start (backends)"
+        self._during = "start (backends)"
         try:
             with contextlib.ExitStack() as stack:
                 try:
@@ -286,10 +287,9 @@ class Engine:
                     if recipe.guard is not None:
                         ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
                         ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
-                    during = "start (run-start hooks)"
+                    self._during = "start (run-start hooks)"
                     hook.pipeline_run_start(context=ctx)
                     ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
-                    during = "stages"
                     for i in range(line.braces if line is not None else 1):
                         if i:
                             ctx.cycles.append(ctx.state)
@@ -301,7 +301,7 @@ class Engine:
                             raise failed
                     if ctx.state.success is None:
                         ctx.state.success = True
-                    during = "closing the backends"
+                    self._during = "closing the backends"
                 finally:
                     signals.defer()  # closing the backends (the PLC told the job's result) is never cut short
         except StageFailed as exc:
@@ -322,14 +322,12 @@ class Engine:
             error, code = exc, exc.exit_code
         except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a signal (RunInterrupted), any error: reported
             error, code = exc, EXIT_INFRA
-        if error is not None and during == "stages" and ctx is not None:
-            during = failed_stage(ctx.state.stages) or during
         if ctx is not None:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
                 code = EXIT_FAILED
         report = self._report(ctx, error, time.perf_counter() - t_run)
-        report["ending"] = ending_of(error, signals.first, code, during)
+        report["ending"] = ending_of(error, signals.first, code, self._during)
         report["failure"] = describe(report["ending"]) or report["failure"]
         if ctx is not None:
             # written before the run-end hooks too, so a SIGKILL while they draw leaves a complete report
@@ -407,6 +405,7 @@ class Engine:
         info = replace(base, instance_name=ref.key, instance_params=params)
         view = StageArtifacts(store, ref.key, info.consumes, info.produces)
         ctx.stage, ctx.artifacts = info, view
+        self._during = f"stage {ref.key}"  # what report.json's ending names if the run ends here
         hook.pipeline_stage_start(stage=info, context=ctx)
         ctx.live.publish("stage_start", stage=ref.key, kind=ref.kind, brace=ctx.cycle_index)
         t0 = time.perf_counter()
@@ -437,6 +436,8 @@ class Engine:
 
     def _cycle_end(self, ctx: RunContext, exc: BaseException | None) -> None:
         """``pipeline_cycle_end`` with the outcome so far, backends still up."""
+        if exc is None:
+            self._during = "the cycle-end hooks"
         if exc is None:
             success, failure = ctx.state.success is not False, ctx.state.failure
         elif isinstance(exc, StageFailed):

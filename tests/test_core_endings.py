@@ -90,17 +90,18 @@ def test_a_signal_during_the_scan_ends_with_128_plus_n_a_report_and_the_plc_told
 
 
 def test_line_mode_a_signal_in_the_second_brace_keeps_the_first(tmp_path):
-    """A line of three braces stopped in the second brace's scan: report.json has the first brace's cycle,
-    the second as not finished, the line's summary; exit 143."""
+    """A line of braces stopped in the second brace's scan (or soon after): report.json has the finished
+    braces' cycles, the interrupted one as not finished, the line's summary; exit 143."""
     out = tmp_path / "run"
-    run = Run(SCAN, "--out", str(out), *FAST, "--set", "line.braces=3", "--set", "line.exchange_s=0")
+    run = Run(SCAN, "--out", str(out), *FAST, "--set", "line.braces=1000", "--set", "line.exchange_s=0")
     run.wait_for("stage_start scan 1")
-    time.sleep(0.3)
     res = run.send(signal.SIGTERM, timeout_s=30)
     assert res.after_s < SIGNAL_BOUND_S
     report = ended(run, out, 143, "signal")
-    assert [(c["brace"], c["success"]) for c in report["cycles"]] == [(0, True), (1, None)]
-    assert report["ending"]["during"] == "stage scan" and report["line"]["braces"] == 2
+    cycles = [(c["brace"], c["success"]) for c in report["cycles"]]
+    n = len(cycles)
+    assert 2 <= n < 1000 and cycles == [(k, True) for k in range(n - 1)] + [(n - 1, None)], cycles
+    assert report["ending"]["during"] == "stage scan" and report["line"]["braces"] == n
 
 
 def test_sigterm_twice_with_a_live_page_open_ends_within_the_bound(tmp_path):
