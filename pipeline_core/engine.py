@@ -7,7 +7,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, replace
@@ -19,8 +18,10 @@ import numpy as np
 
 from . import __version__
 from .artifacts import StageArtifacts
+from .ending import Signals, describe, ending_of, make_temp, remove_stale_temps, run_end_hooks
 from .errors import (
     EXIT_FAILED,
+    EXIT_INFRA,
     EXIT_OK,
     ArtifactAccessError,
     InfrastructureError,
@@ -38,14 +39,17 @@ from .registry import StageInfo
 #: 2: ``metrics`` added; ``theta_deg`` and ``max_abs_wrench`` are written by the phase executor's plugin.
 #: Line runs (a ``line:`` block) add ``cycles`` (one entry per brace) and the line plugin's ``line`` object.
 REPORT_SCHEMA_VERSION = 2
+#: ``ending.run_end_hooks`` of the report.json written before the run-end hooks (the final one drops it)
+HOOKS_UNFINISHED = "not finished: the process ended while they ran"
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written."""
+    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written. The
+    temporary's name carries this process's pid: one a SIGKILL left is removed later (:mod:`.ending`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = make_temp(path)
     try:
         with os.fdopen(fd, mode) as fh:
             fh.write(data)
@@ -225,6 +229,7 @@ class Engine:
         self.human_report = human_report
         self.run_options = MappingProxyType(dict(run_options or {}))
         self._stage_objects: dict[str, Any] = {}
+        self._during = "start (backends)"
         self.plugins = plugins
         self.out_dir = Path(out_dir)
         self.seed = loaded.recipe.seed if seed is None else seed
@@ -252,7 +257,12 @@ class Engine:
 
     def run(self) -> tuple[int, dict[str, Any]]:
         """Run the recipe (one cycle, or one per brace in line mode); return (exit code, report).
-        Writes ``out_dir/report.json`` atomically."""
+        Writes ``out_dir/report.json`` atomically, however the run ends (:mod:`.ending`): a stage failure, a
+        fault, any exception, SIGTERM, SIGHUP or SIGINT; not bad input found mid-run (exit 2)."""
+        with Signals() as signals:
+            return self._run(signals)
+
+    def _run(self, signals: Signals) -> tuple[int, dict[str, Any]]:
         recipe = self.loaded.recipe
         hook = self.plugins.pm.hook
         ctx: RunContext | None = None
@@ -262,29 +272,38 @@ class Engine:
         self._stage_objects = {}
         line = recipe.line
         first = line.first_brace if line is not None else 0
+        self._during = "start (backends)"
         try:
             with contextlib.ExitStack() as stack:
-                backends = self.build_backends(stack)
-                ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
-                                 human_report=self.human_report, run_options=self.run_options,
-                                 cycle_index=first)
-                ctx.state.cycle_index = first
-                if recipe.guard is not None:
-                    ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
-                    ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
-                hook.pipeline_run_start(context=ctx)
-                ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
-                for i in range(line.braces if line is not None else 1):
-                    if i:
-                        ctx.cycles.append(ctx.state)
-                        ctx.state = RunState(cycle_index=first + i)
-                        ctx.cycle_index = first + i
-                    failed = self._run_cycle(ctx, line is not None)
-                    if failed is not None and (isinstance(failed, SafetyStop) or line is None
-                                               or line.on_failure == "stop"):
-                        raise failed
-                if ctx.state.success is None:
-                    ctx.state.success = True
+                try:
+                    remove_stale_temps(self.out_dir)
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(self.out_dir / "report.json")  # a previous run's: never taken for this one's
+                    backends = self.build_backends(stack)
+                    ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
+                                     human_report=self.human_report, run_options=self.run_options,
+                                     cycle_index=first)
+                    ctx.state.cycle_index = first
+                    if recipe.guard is not None:
+                        ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
+                        ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
+                    self._during = "start (run-start hooks)"
+                    hook.pipeline_run_start(context=ctx)
+                    ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
+                    for i in range(line.braces if line is not None else 1):
+                        if i:
+                            ctx.cycles.append(ctx.state)
+                            ctx.state = RunState(cycle_index=first + i)
+                            ctx.cycle_index = first + i
+                        failed = self._run_cycle(ctx, line is not None)
+                        if failed is not None and (isinstance(failed, SafetyStop) or line is None
+                                                   or line.on_failure == "stop"):
+                            raise failed
+                    if ctx.state.success is None:
+                        ctx.state.success = True
+                    self._during = "closing the backends"
+                finally:
+                    signals.defer()  # closing the backends (the PLC told the job's result) is never cut short
         except StageFailed as exc:
             error, code = exc, EXIT_FAILED
             if ctx:
@@ -301,19 +320,39 @@ class Engine:
             raise  # bad input found mid-run (a data file): exit 2, no report written
         except PipelineError as exc:
             error, code = exc, exc.exit_code
-        except KeyboardInterrupt as exc:
-            error, code = exc, 130
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a signal (RunInterrupted), any error: reported
+            error, code = exc, EXIT_INFRA
         if ctx is not None:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
                 code = EXIT_FAILED
         report = self._report(ctx, error, time.perf_counter() - t_run)
+        report["ending"] = ending_of(error, signals.first, code, self._during)
+        report["failure"] = describe(report["ending"]) or report["failure"]
         if ctx is not None:
-            ctx.stage = None
-            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
-            hook.pipeline_run_end(context=ctx, report=report)
-        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+            # written before the run-end hooks too, so a SIGKILL while they draw leaves a complete report
+            report["exit_code"] = report["ending"]["exit_code"]
+            self._write_report({**report, "ending": {**report["ending"], "run_end_hooks": HOOKS_UNFINISHED}})
+            if signals.first is not None:
+                ctx.human_report = False  # stopped from outside: end now, no plots or recording
+            report = self._run_end(ctx, report, signals)
+        code = report["exit_code"] = report["ending"]["exit_code"]
+        remove_stale_temps(self.out_dir)  # a report writer's child killed mid-write
+        self._write_report(report)
         return code, report
+
+    def _write_report(self, report: dict[str, Any]) -> None:
+        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+
+    def _run_end(self, ctx: RunContext, report: dict[str, Any], signals: Signals) -> dict[str, Any]:
+        """The run-end hooks, as :func:`.ending.run_end_hooks` runs them."""
+        ctx.stage = None
+
+        def call() -> None:
+            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
+            self.plugins.pm.hook.pipeline_run_end(context=ctx, report=report)
+
+        return run_end_hooks(report, signals, call)
 
     def _run_cycle(self, ctx: RunContext, line_mode: bool) -> StageFailed | SafetyStop | None:
         """One pass of the stage chain on ``ctx.state``, then ``pipeline_cycle_end``. In line mode a failed
@@ -366,6 +405,7 @@ class Engine:
         info = replace(base, instance_name=ref.key, instance_params=params)
         view = StageArtifacts(store, ref.key, info.consumes, info.produces)
         ctx.stage, ctx.artifacts = info, view
+        self._during = f"stage {ref.key}"  # what report.json's ending names if the run ends here
         hook.pipeline_stage_start(stage=info, context=ctx)
         ctx.live.publish("stage_start", stage=ref.key, kind=ref.kind, brace=ctx.cycle_index)
         t0 = time.perf_counter()
@@ -396,6 +436,8 @@ class Engine:
 
     def _cycle_end(self, ctx: RunContext, exc: BaseException | None) -> None:
         """``pipeline_cycle_end`` with the outcome so far, backends still up."""
+        if exc is None:
+            self._during = "the cycle-end hooks"
         if exc is None:
             success, failure = ctx.state.success is not False, ctx.state.failure
         elif isinstance(exc, StageFailed):
