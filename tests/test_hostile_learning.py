@@ -206,3 +206,50 @@ def test_npz_with_shapes_that_do_not_fit_is_refused(tmp_path):
     save_model(f, "gpr", arrays, {k: v for k, v in meta.items() if k not in ("format", "schema_version", "method")})
     with pytest.raises(UserInputError, match=r"L has shape \(10, 10\), expected \(45, 45\)"):
         load_predictor(f, "gpr")
+
+
+def _forge(tmp_path, model: str, change) -> tuple[str, object]:
+    from earphone_plugins.learning.modelio import load_model, save_model
+
+    meta, arrays = load_model(ROOT / "recipes" / "models" / model)
+    change(arrays)
+    f = tmp_path / f"forged_{model}"
+    save_model(f, meta["method"], arrays,
+               {k: v for k, v in meta.items() if k not in ("format", "schema_version", "method")})
+    return str(f), meta["method"]
+
+
+def _set(name, index, value):
+    def change(arrays):
+        a = np.array(arrays[name], dtype=float)
+        a[index] = value
+        arrays[name] = a
+    return change
+
+
+@pytest.mark.parametrize("model, change, match", [
+    ("table3_gpr.npz", _set("alpha", (3, 1), np.nan), r": alpha: alpha\[3, 1\] = nan is not finite"),
+    ("table3_gpr.npz", _set("alpha", (0, 0), 1e300), r"alpha\[0, 0\] = 1e\+300 exceeds 1e\+09"),
+    ("table3_gpr.npz", _set("x_scale", 2, 0.0), r"x_scale\[2\] = 0.0 must be > 0"),
+    ("table3_gpr.npz", _set("length", (), np.nan), r": length: length = nan is not finite"),
+    ("table3_gpr.npz", _set("L", (4, 4), 0.0), r"L\[4\] = 0.0 on the diagonal must be > 0"),
+    ("table3_svr.npz", _set("gamma", (), -1.0), r"gamma = -1.0 must be > 0"),
+    ("table3_adaboost_gpr.npz", _set("A", (1, 2, 0), np.inf), r"A\[1, 2, 0\] = inf is not finite"),
+    ("table3_contact_gpr.npz", _set("radius_mad", (), 0.0), r"radius_mad = 0.0 must be > 0"),
+    ("table3_contact_gpr.npz", _set("noise", (), -0.5), r"noise = -0.5 must be >= 0"),
+])
+def test_npz_with_values_that_mean_nothing_is_refused_by_field(tmp_path, model, change, match):
+    from earphone_plugins.learning.methods import load_predictor
+
+    f, name = _forge(tmp_path, model, change)
+    with pytest.raises(UserInputError, match=match) as info:
+        load_predictor(f, name)
+    assert f in str(info.value) and "retrain with `pipeline train`" in str(info.value)
+
+
+def test_cli_refuses_a_nan_length_scale_without_traceback(tmp_path):
+    f, _ = _forge(tmp_path, "table3_gpr.npz", _set("length", (), np.nan))
+    test_csv = tmp_path / "test.csv"
+    test_csv.write_text(good_rows(20))
+    r = run_limited(["evaluate", "--model", f, "--test", str(test_csv)])
+    assert_refused(r, f, "length = nan is not finite")

@@ -130,9 +130,12 @@ def require(arrays: dict[str, np.ndarray], names: tuple[str, ...], file: str) ->
     if missing:
         raise UserInputError([Issue(file, None, None, "arrays", f"model file lacks {', '.join(missing)}: "
                                                                 "corrupt or from another tool")])
-    X = arrays.get("X")
-    if X is None:
-        return
+    if arrays.get("X") is not None:
+        _check_shapes(arrays, file)
+    check_values(arrays, file)
+
+
+def _check_shapes(arrays: dict[str, np.ndarray], file: str) -> None:
     shapes = {k: tuple(np.shape(v)) for k, v in arrays.items()}
     problems = []
     if len(shapes["X"]) != 2:
@@ -152,3 +155,46 @@ def require(arrays: dict[str, np.ndarray], names: tuple[str, ...], file: str) ->
     if problems:
         raise UserInputError([Issue(file, None, None, "arrays", f"model arrays do not fit together: "
                                                                 f"{'; '.join(problems)}")])
+
+
+#: largest magnitude of any value in a model file; real models stay below 1e4 (standardised inputs, sin/cos
+#: or degree targets, noise >= 1e-6), and below this no product of a prediction can overflow
+MODEL_VALUE_MAX = 1e9
+#: arrays whose every value is a scale, a kernel parameter or a spread: > 0 (x_scale 0 divides by zero,
+#: a length scale 0 makes the kernel NaN) or, for a noise level and a spread, >= 0
+_POSITIVE = ("x_scale", "y_scale", "length", "s2", "gamma", "radius_mad", "res_scale", "std_scale")
+_NON_NEGATIVE = ("noise", "spread")
+
+
+def check_values(arrays: dict[str, np.ndarray], file: str) -> None:
+    """Every value finite and within :data:`MODEL_VALUE_MAX`, scales and kernel parameters positive and the
+    Cholesky factor ``L`` with a positive diagonal, so a forged or corrupt file is refused by name (exit 2)
+    instead of making every prediction NaN."""
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        if a.dtype.kind not in "fiu" or a.size == 0:
+            continue
+        a = a.astype(float, copy=False)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            raise _value(file, name, a, bad, "is not finite")
+        big = np.abs(a) > MODEL_VALUE_MAX
+        if big.any():
+            raise _value(file, name, a, big, f"exceeds {MODEL_VALUE_MAX:g} in magnitude")
+        if name in _POSITIVE and (a <= 0).any():
+            raise _value(file, name, a, a <= 0, "must be > 0 (a scale or kernel parameter)")
+        if name in _NON_NEGATIVE and (a < 0).any():
+            raise _value(file, name, a, a < 0, "must be >= 0")
+    L = arrays.get("L")
+    if L is not None and np.ndim(L) == 2 and len(L) and (np.diag(L) <= 0).any():
+        d = np.diag(L)
+        raise _value(file, "L", d, d <= 0, "on the diagonal must be > 0 (a Cholesky factor)")
+
+
+def _value(file: str, name: str, a: np.ndarray, bad: np.ndarray, what: str) -> UserInputError:
+    where = np.argwhere(bad)
+    idx = tuple(int(i) for i in where[0])
+    shown = f"{name}[{', '.join(map(str, idx))}]" if a.ndim else name
+    return UserInputError([Issue(file, None, None, name, f"{shown} = {float(a[idx])!r} {what} "
+                                                         f"({len(where)} of {a.size} values); the file is "
+                                                         f"corrupt or forged: retrain with `pipeline train`")])
