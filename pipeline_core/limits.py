@@ -62,6 +62,9 @@ _LIMITS = [
     # learning
     Limit("gp_train_rows", 5_000, "rows", "training rows of a Gaussian-process fit (memory grows as rows²)"),
     Limit("predict_batch_bytes", 64 << 20, "bytes", "working memory of one batch of a closed-form prediction"),
+    # scanner passes
+    Limit("scan_bytes", 2 << 30, "bytes", "working memory of one simulated scanner pass (rays, heights, points), "
+                                          "estimated from its parameters before it starts"),
     # scenes and models for matching
     Limit("scene_bytes", 1 << 30, "bytes", "size of a scene or model file (point cloud, mesh, height map)"),
     Limit("scene_points", 20_000_000, "points", "points of a scene, vertices of a mesh"),

@@ -47,9 +47,9 @@ class GigeProfilerParams(StrictModel):
     # --- scan geometry
     scan_length_mm: float = Field(72.0, gt=0, le=1000, description="axis travel of one pass")
     profile_pitch_mm: float = Field(
-        0.1, gt=0, description="travel between profiles: the encoder pitch times the trigger divider "
+        0.1, gt=0, le=100, description="travel between profiles: the encoder pitch times the trigger divider "
         "(encoder trigger), or axis speed / profile rate (free run)")
-    scan_speed_mm_s: float = Field(100.0, gt=0, description="axis speed (the pass's nominal duration)")
+    scan_speed_mm_s: float = Field(100.0, ge=0.1, le=2000, description="axis speed (the pass's nominal duration)")
     # --- sensor model (Table I) for decoding
     resolution_x_mm: float = Field(0.049, gt=0, description="column pitch at the working distance")
     resolution_z_mm: float = Field(0.00189, gt=0, description="range per position count (at the sensor's NumSubPixel)")

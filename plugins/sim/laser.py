@@ -16,7 +16,6 @@ left); the arm, gripper and a held horn are tested analytically per profile wher
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any
 
@@ -50,8 +49,7 @@ class SimLaser(LineScanner):
     def ray_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Profile y positions (n_prof,), fan ray origins (n_px, 3) and unit directions (n_px, 3) at y=0."""
         p = self.p
-        n_prof = int(math.floor(p.scan_length_mm / p.profile_pitch_mm + 1e-9)) + 1
-        ys = np.arange(n_prof) * p.profile_pitch_mm
+        ys = np.arange(p.n_profiles()) * p.profile_pitch_mm
         x_wd = (np.arange(p.n_px) - (p.n_px - 1) / 2) * p.resolution_x_mm
         apex = np.array([0.0, 0.0, -p.fan_apex_mm])
         d = np.stack([x_wd, np.zeros(p.n_px), np.full(p.n_px, p.working_distance_mm + p.fan_apex_mm)], axis=1)

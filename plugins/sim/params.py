@@ -10,6 +10,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from pipeline_core.limits import describe, limit
 from pipeline_core.variant import StrictModel
 
 TWO_PI = 2 * math.pi
@@ -227,8 +228,10 @@ class SimLaserParams(StrictModel):
     triangulation_angle_deg: float = Field(30.0, gt=0, lt=80, description="camera axis to laser plane angle")
     camera_side: Literal[1, -1] = Field(-1, description="camera offset along {C} +y (1) or -y (-1)")
     scan_length_mm: float = Field(72.0, gt=0, le=1000, description="axis travel of one scan")
-    profile_pitch_mm: float = Field(0.1, gt=0, description="travel between profiles")
-    scan_speed_mm_s: float = Field(100.0, gt=0, description="axis speed (sets the scan's robot-time duration)")
+    profile_pitch_mm: float = Field(0.1, gt=0, le=100, description="travel between profiles; the pass's memory "
+                                    "(profiles x n_px rays) is checked against limit scan_bytes before it starts")
+    scan_speed_mm_s: float = Field(100.0, ge=0.1, le=2000, description="axis speed (sets the scan's robot-time "
+                                   "duration)")
     noise_z_mm: float = Field(0.002, ge=0, description="white noise std of the measured range")
     dropout_prob: float = Field(0.001, ge=0, lt=1, description="probability a valid pixel reads nothing")
     occlusion: bool = Field(True, description="drop points the camera cannot see (triangulation shadow)")
@@ -246,3 +249,27 @@ class SimLaserParams(StrictModel):
     def camera_offset_y_mm(self) -> float:
         """The camera's offset from the laser plane along {C} y (mm): ``camera_side * WD * tan(angle)``."""
         return self.camera_side * self.working_distance_mm * math.tan(math.radians(self.triangulation_angle_deg))
+
+    def n_profiles(self) -> int:
+        """Profiles of one pass: scan length / pitch, both ends included."""
+        return int(math.floor(self.scan_length_mm / self.profile_pitch_mm + 1e-9)) + 1
+
+    def pass_bytes(self) -> int:
+        """Working memory of one pass (rays cast, heights, points), an upper bound from the parameters."""
+        return self.n_profiles() * self.n_px * SCAN_BYTES_PER_RAY
+
+    @model_validator(mode="after")
+    def _bounded(self) -> SimLaserParams:
+        need, cap = self.pass_bytes(), limit("scan_bytes")
+        if need > cap:
+            raise ValueError(
+                f"scan_length_mm / profile_pitch_mm = {self.scan_length_mm:g} / {self.profile_pitch_mm:g} gives "
+                f"{self.n_profiles()} profiles of n_px = {self.n_px} rays: one pass needs about "
+                f"{need / 2**30:.3g} GiB ({SCAN_BYTES_PER_RAY} bytes per ray); {describe('scan_bytes')}, or raise "
+                f"profile_pitch_mm")
+        return self
+
+
+#: bytes of working memory per laser ray of a pass (the ray, its hit, its height and point, the occlusion
+#: ray): measured 125-128 with 93 % of the rays hitting, rounded up
+SCAN_BYTES_PER_RAY = 160
