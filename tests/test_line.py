@@ -129,6 +129,20 @@ def test_a_failed_assembly_is_reported_failed_with_its_job(tmp_path):
     assert peers["master"].results == [{"job_id": 1, "success": False, "code": 1}]
 
 
+def test_a_scan_only_run_reports_its_job_done_not_aborted(tmp_path):
+    from earphone_plugins.cellio.link import ABORTED_RESULT_CODE
+
+    plugin = LinePlugin()
+    plugins = load_plugins(extra=[("line_test", plugin)])
+    path = tmp_path / "scan_only.yaml"
+    path.write_text(RECIPE.split("  - {kind: matcher")[0])
+    code, report = Engine(load_recipe(path, plugins.registry, []), plugins, tmp_path / "out").run()
+    assert code == 0, report["failure"]
+    results = plugin.link.cell.peers["master"].results
+    assert results == [{"job_id": 1, "success": True, "code": 0}] and results[0]["code"] != ABORTED_RESULT_CODE
+    assert report["extra"]["line"]["result_reported"] == {"job": 1, "success": True}
+
+
 def test_the_executor_no_longer_touches_the_plc():
     import inspect
 

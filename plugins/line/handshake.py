@@ -35,13 +35,11 @@ def make_publish(params: PublishParams, ctx: Any) -> PublishStage:
 
 
 def report_result(ctx: Any, success: bool, error: BaseException | None) -> None:
-    """Tell the master PLC how the job's assembly ended, for recipes that assemble (have a phase executor).
-    An aborted cycle (any other error), or a recipe that only scans, is left to the link's close, which
-    reports the job as ABORTED (65535)."""
+    """Tell the master PLC how the job's cycle ended: success (result code 0) or a failed cycle (stage failure
+    or protective stop, ``RESULT_FAILED``), for a recipe that assembles as for one that only scans. An aborted
+    cycle (any other error) is left to the link's close, which reports the job as ABORTED (65535)."""
     plc = ctx.plc
     if plc is None or "job" not in ctx.artifacts:
-        return
-    if not any(st.kind == "phase_executor" for st in ctx.recipe.stages):
         return
     if error is not None and not isinstance(error, (StageFailed, SafetyStop)):
         return
