@@ -201,3 +201,32 @@ def test_sequence_wraps_at_32_bits():
     assert seq_delta(0, 2**32 - 1) == 1
     assert seq_delta(5, 7) == -2
     assert seq_delta(7, 7) == 0
+
+
+def test_ft_sequence_counts_the_boxs_internal_samples_not_records(emu):
+    """A plain UDP client: rdt_sequence steps by one per record, ft_sequence by the 7 kHz internal samples
+    between records (about 14 at 500 Hz), tracking the wall clock; a reboot restarts it from 0."""
+    import struct
+
+    from earphone_plugins.cellio.netft_emulator import INTERNAL_RATE_HZ
+
+    def stream(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(1.0)
+        s.sendto(struct.pack(">HHI", 0x1234, 0x0002, n), (emu.host, emu.port))
+        got = []
+        for _ in range(n):
+            rdt_seq, ft_seq, _status, *_ = struct.unpack(">IIIiiiiii", s.recv(64))
+            got.append((time.monotonic(), rdt_seq, ft_seq))
+        s.close()
+        return got
+
+    got = stream(100)
+    rdt_steps = {b[1] - a[1] for a, b in zip(got, got[1:])}
+    ft_steps = [b[2] - a[2] for a, b in zip(got, got[1:])]
+    assert rdt_steps == {1}
+    assert min(ft_steps) >= 0 and float(np.median(ft_steps)) >= 7  # 14 internal samples per 2 ms record
+    elapsed_s = got[-1][0] - got[0][0]
+    assert (got[-1][2] - got[0][2]) / INTERNAL_RATE_HZ == pytest.approx(elapsed_s, abs=0.05 + 0.1 * elapsed_s)
+    emu.reboot()
+    assert stream(1)[0][2] < 0.5 * INTERNAL_RATE_HZ  # counted from the power cycle, not from before

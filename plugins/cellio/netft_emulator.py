@@ -2,7 +2,8 @@
 settings (RDT rate, filter) over HTTP, on loopback. The box's units (force and torque), counts per unit,
 tool transform and calibration rating are options: records carry counts of the box's units, as a real box.
 
-Streams sequence-numbered records at ``rate_hz`` after a start request, the request's sample
+Streams sequence-numbered records at ``rate_hz`` after a start request (``rdt_sequence`` counts the records
+sent, ``ft_sequence`` the box's internal samples at 7 kHz since power-up, as on a real box), the request's sample
 count of them (0: until a stop request), as ATI documents RDT: the first record is measured and
 sent when the request arrives, so a one-shot reader gets a fresh one. Faults that
 can be switched on while it runs: drop every n-th record, swap pairs (reordering), a
@@ -33,6 +34,8 @@ XML_TEMPLATE = """<?xml version="1.0" encoding="ISO-8859-1"?>
 """
 #: RDT rates the emulated box accepts through comm.cgi (a real box has its own list)
 RATE_RANGE_HZ = (1, 7000)
+#: the box's internal F/T sample rate: ``ft_sequence`` counts these samples from power-up, whatever the RDT rate
+INTERNAL_RATE_HZ = 7000
 FILTER_RANGE = (0, 12)
 
 
@@ -72,6 +75,7 @@ class RdtEmulator:
         self.commands: list[int] = []
         self.sent = 0
         self.rdt_seq = 0
+        self._t_boot = time.monotonic()  # ft_sequence counts internal samples from here
         self._bias = np.zeros(6)
         self._client: tuple | None = None
         self._remaining: int | None = None  # records still to send; None = until stopped
@@ -135,7 +139,7 @@ class RdtEmulator:
                 continue
             self._next_t = now + period if self._next_t == 0.0 else max(self._next_t + period, now - period)
             self.rdt_seq = (self.rdt_seq + 1) % rdt.SEQ_MOD
-            self._record(now - t0)
+            self._record(now - t0, self.ft_sequence(now))
             if self._remaining is not None:
                 self._remaining -= 1
                 if self._remaining <= 0:  # the requested samples are out: stop, nothing held back
@@ -144,14 +148,18 @@ class RdtEmulator:
                         self._held = None
                     self._client = self._remaining = None
 
-    def _record(self, t: float) -> None:
+    def ft_sequence(self, now: float) -> int:
+        """The internal sample number at monotonic time ``now``: samples at ``INTERNAL_RATE_HZ`` since power-up."""
+        return int((now - self._t_boot) * INTERNAL_RATE_HZ) % rdt.SEQ_MOD
+
+    def _record(self, t: float, ft_seq: int) -> None:
         if self.silent:
             return
         if self.garbage:
             self._emit(b"\x00\x01\x02")
             return
         c = self.counts(t)
-        packet = rdt.RECORD.pack(self.rdt_seq, self.rdt_seq, self.status_word, *[int(x) for x in c])
+        packet = rdt.RECORD.pack(self.rdt_seq, ft_seq, self.status_word, *[int(x) for x in c])
         if self.drop_every and self.rdt_seq % self.drop_every == 0:
             return
         if self.swap_every and self.rdt_seq % self.swap_every == 0 and self._held is None:
@@ -166,6 +174,7 @@ class RdtEmulator:
         """Like a power cycle of the box: the stream stops and its sequence restarts from 0."""
         self._client = self._remaining = None
         self.rdt_seq = 0
+        self._t_boot = time.monotonic()
 
     def _emit(self, data: bytes) -> None:
         client = self._client  # read once: reboot() on another thread may clear it
