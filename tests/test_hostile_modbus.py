@@ -295,3 +295,52 @@ def cell_for_property():
     c = SimCell(MAP, SimBehaviour(brace_delay_s=60.0), write_clients=["10.255.255.255"]).start()
     yield c
     c.close()
+
+
+# ------------------------------------------------------------------ the devices' own words
+
+def _owned_by_device(peer: str) -> list[str]:
+    return [k for k in MAP.peer_words_pdu(peer) if k not in getattr(MAP, peer).PC_WORDS]
+
+
+@pytest.mark.parametrize("peer", ["master", "slave", "robot"])
+def test_a_client_cannot_write_the_devices_own_words(cell, peer):
+    """pymodbus as an independent client: every PLC- or robot-owned word answers exception 2 (illegal data
+    address) and keeps its value; a write spanning a PC word and a device word writes neither; the PC's
+    words (and the robot's pose block) stay writable."""
+    from pymodbus.client import ModbusTcpClient
+
+    words = MAP.peer_words_pdu(peer)
+    client = ModbusTcpClient("127.0.0.1", port=cell.ports[peer], timeout=1.0, retries=0)
+    assert client.connect()
+    try:
+        for name in _owned_by_device(peer):
+            before = client.read_holding_registers(words[name], count=1, device_id=1).registers[0]
+            rr = client.write_registers(words[name], [(before + 7) & 0xFFFF], device_id=1)
+            assert rr.isError() and rr.exception_code == 2, (peer, name, rr)
+            if name != "heartbeat":  # the program itself moves its heartbeat on
+                assert client.read_holding_registers(words[name], count=1, device_id=1).registers[0] == before
+        pc, own = words[getattr(MAP, peer).PC_WORDS[0]], words[_owned_by_device(peer)[0]]
+        span = range(min(pc, own), max(pc, own) + 1)  # a PC word and a device word in one request
+        rr = client.write_registers(span[0], [0] * len(span), device_id=1)
+        assert rr.isError() and rr.exception_code == 2
+        target = {"master": "result_code", "slave": "scan_job_id", "robot": "pose_valid_mask"}[peer]
+        assert not client.write_registers(words[target], [3], device_id=1).isError()
+        assert client.read_holding_registers(words[target], count=1, device_id=1).registers == [3]
+        if peer == "robot":
+            p0 = MAP.pdu(MAP.robot.poses_start)
+            assert not client.write_registers(p0, [1, 2, 3], device_id=1).isError()
+    finally:
+        client.close()
+
+
+def test_the_link_still_runs_every_handshake_with_owned_words_enforced(cell):
+    link = ModbusPlcLink({k: ("127.0.0.1", p, 1) for k, p in cell.ports.items()}, MAP, LinkTiming())
+    try:
+        job = link.wait_for_brace(1.0)
+        link.run_scan_axis(job, 1.0)
+        link.send_poses(job, {"horn": [250.0, 200.0, 80.0, 0.0, 3.1416, 0.0]}, 1.0)
+        link.report_result(job, True, 0)
+    finally:
+        link.close()
+    assert cell.peers["master"].results == [{"job_id": job, "success": True, "code": 0}]

@@ -16,6 +16,8 @@ requests and has no gateway codes for a wrong unit id. Per request (MBAP + PDU):
 * registers outside the device: ``FC|0x80, 0x02`` (illegal data address);
 * a write from a client address not in the write allow-list: ``0x90, 0x01`` (the function is not
   allowed to that client);
+* a write touching a register that is not the client's to write (the device's own words, given as
+  ``writable``): ``0x90, 0x02`` (illegal data address), nothing written;
 * several requests in one TCP segment are answered in order, each.
 """
 
@@ -66,12 +68,14 @@ class HoldingRegisterServer:
     """
 
     def __init__(self, unit_id: int, lo: int, n: int, *, write_allowed: Callable[[str], bool],
+                 writable: frozenset[int] | None = None,
                  before_reply: Callable[..., Awaitable[int | None]] | None = None,
                  on_write: Callable[[], None] | None = None):
         self.unit_id = unit_id
         self.lo, self.n = lo, n
         self.regs = [0] * n
         self.write_allowed = write_allowed
+        self.writable = writable  # addresses a client may write; None: all
         self.before_reply = before_reply
         self.on_write = on_write
         self._server: asyncio.AbstractServer | None = None
@@ -160,6 +164,8 @@ class HoldingRegisterServer:
                 return exception_pdu(fc, ILLEGAL_ADDRESS)
             if not self.write_allowed(host):
                 return exception_pdu(fc, ILLEGAL_FUNCTION)
+            if self.writable is not None and not self.writable.issuperset(range(address, address + count)):
+                return exception_pdu(fc, ILLEGAL_ADDRESS)
             values = list(struct.unpack(f">{count}H", pdu[6:6 + nbytes]))
             code = await self.before_reply(fc, address, count, values) if self.before_reply else None
             if code:

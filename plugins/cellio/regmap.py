@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Literal, cast
+from typing import ClassVar, Literal, cast
 
 from pydantic import Field, model_validator
 
@@ -65,6 +65,9 @@ def status_name(code: int) -> str:
 class _PeerMap(StrictModel):
     """Common words of every peer: heartbeat, status and fault code (written by the peer)."""
 
+    #: the words the PC writes; every other word is the peer's own, which a client cannot write
+    PC_WORDS: ClassVar[tuple[str, ...]] = ("fault_reset",)
+
     heartbeat: int = Field(0, ge=0, le=65535, description="peer increments it every heartbeat period (wraps at 65535)")
     status: int = Field(1, ge=0, le=65535, description="PeerStatus: 0 INIT, 1 READY, 2 BUSY, 3 FAULT")
     fault_code: int = Field(2, ge=0, le=65535, description="FaultCode while status is FAULT, else 0")
@@ -77,6 +80,9 @@ class _PeerMap(StrictModel):
 
 class MasterPlcMap(_PeerMap):
     """Master (line) PLC: announces a brace, receives the cycle result."""
+
+    PC_WORDS: ClassVar[tuple[str, ...]] = ("brace_ack", "result_trigger", "result_job_id", "result_success",
+                                           "result_code", "fault_reset", "pc_heartbeat")
 
     brace_ready: int = Field(3, ge=0, le=65535, description="PLC: 1 while a brace waits (rising edge = new brace)")
     brace_job_id: int = Field(4, ge=0, le=65535, description="PLC: job id of the waiting brace (1..65535)")
@@ -94,6 +100,8 @@ class MasterPlcMap(_PeerMap):
 class SlavePlcMap(_PeerMap):
     """Slave PLC: drives the laser along the ball screw."""
 
+    PC_WORDS: ClassVar[tuple[str, ...]] = ("scan_cmd", "scan_job_id", "fault_reset", "pc_heartbeat")
+
     scan_ack: int = Field(3, ge=0, le=65535, description="PLC: echoes scan_job_id when the command is taken")
     scan_busy: int = Field(4, ge=0, le=65535, description="PLC: 1 while the axis travels")
     scan_done: int = Field(5, ge=0, le=65535, description="PLC: job id of the finished pass, 0 otherwise")
@@ -107,6 +115,8 @@ class SlavePlcMap(_PeerMap):
 
 class RobotMap(_PeerMap):
     """UR controller Modbus server, general-purpose registers 128-255 (URScript read_port_register)."""
+
+    PC_WORDS: ClassVar[tuple[str, ...]] = ("pose_trigger", "pose_job_id", "pose_valid_mask", "fault_reset")
 
     heartbeat: int = Field(128, ge=0, le=65535, description="robot program increments it (URScript thread)")
     status: int = Field(129, ge=0, le=65535, description="PeerStatus of the robot program")
@@ -156,6 +166,15 @@ class RegisterMap(StrictModel):
     def peer_words_pdu(self, peer: str) -> dict[str, int]:
         """Control words of ``peer`` (master/slave/robot) as PDU addresses."""
         return {k: self.pdu(v) for k, v in getattr(self, peer).words().items()}
+
+    def pc_writable_pdu(self, peer: str) -> frozenset[int]:
+        """PDU addresses of ``peer`` the PC writes: its PC-owned words and, for the robot, the pose block."""
+        words = self.peer_words_pdu(peer)
+        out = {words[k] for k in getattr(self, peer).PC_WORDS}
+        if peer == "robot":
+            p0 = self.pdu(self.robot.poses_start)
+            out.update(range(p0, p0 + self.pose_block_len))
+        return frozenset(out)
 
     def block_pdu(self, peer: str) -> tuple[int, int]:
         """(first PDU address, count) covering the peer's control words: read in one request."""

@@ -33,6 +33,7 @@ class SimPeer:
         self.words = self.regmap.peer_words_pdu(self.peer_key)
         self.lo, self.n = self.regmap.server_range_pdu(self.peer_key)
         self.server = HoldingRegisterServer(cell.unit_id, self.lo, self.n, write_allowed=cell.write_allowed,
+                                            writable=self.regmap.pc_writable_pdu(self.peer_key),
                                             before_reply=self._on_access, on_write=self._on_write)
         self.host = host
         self.port = port
