@@ -42,3 +42,32 @@ def pipeline_register_commands(cli) -> None:
     add_serve_commands(cli)
     cli.add_command(robot)
     cli.add_command(ft)
+
+
+def _peer_watch(context):
+    plc = getattr(context, "plc", None)
+    return getattr(plc, "watch", None)
+
+
+@hookimpl(trylast=True)
+def pipeline_stage_start(stage, context) -> None:
+    """A peer the PC's heartbeat found dead ends the run before the next stage (exit 3); during a stage the
+    stage's thread is interrupted (:mod:`.peerwatch`): armed after every other start hook, disarmed before
+    every end or error hook, so only the stage's own work is interrupted."""
+    watch = _peer_watch(context)
+    if watch is not None:
+        watch.enter_stage()
+
+
+@hookimpl(tryfirst=True)
+def pipeline_stage_end(stage, context, wall_s) -> None:
+    watch = _peer_watch(context)
+    if watch is not None:
+        watch.leave_stage()
+
+
+@hookimpl(tryfirst=True)
+def pipeline_stage_error(stage, context, error) -> None:
+    watch = _peer_watch(context)
+    if watch is not None:
+        watch.leave_stage()

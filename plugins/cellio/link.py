@@ -8,7 +8,8 @@ The requester checks at the start of the next exchange that the acknowledge is c
 The PC is the line's only Modbus client: the robot-side peer (the UR's registers read by a robot program)
 is optional. Without it the poses stay on the PC, where the executor drives the arm through ur_rtde
 (docs/hardware.md, "Robot control and the line"). A thread increments ``pc_heartbeat`` on the master
-and slave PLC, over connections of its own, so the line sees a dead PC.
+and slave PLC, over connections of its own, so the line sees a dead PC, and reads the robot side's control
+words; a request of it that fails makes the run end within 0.5 s of the peer's death (:mod:`.peerwatch`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from pipeline_core.errors import InfrastructureError, StageFailed
 from pipeline_core.interfaces import PlcLink
 
 from .params import LinkTiming
-from .peer import ModbusPeer
+from .peer import ModbusPeer, PeerUnreachable
+from .peerwatch import PeerWatch
 from .regmap import PeerStatus, RegisterMap, encode_poses, fault_name, status_name
 
 LATENCY_KEEP = 100_000
@@ -36,16 +38,22 @@ PEER_NAMES = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modb
 class PcHeartbeat:
     """The PC's heartbeat toward the PLCs: a thread that writes 1, 2, ... 65535, 1, ... into each peer's
     ``pc_heartbeat`` word every ``period_s`` over a connection of its own (the link's clients are not
-    shared between threads). A failed write is counted and retried next period: the link's own requests
-    report a dead peer. :meth:`stop` ends it (as a hung or dead PC would)."""
+    shared between threads), and reads each of ``probes`` (peer, first address, count: a peer without a
+    ``pc_heartbeat`` word) as often. A failed request is counted and, with a ``watch``, declares that peer
+    dead (:meth:`.PeerWatch.dead`): it is not asked again, the others go on hearing the PC. :meth:`stop`
+    ends it (as a hung or dead PC would)."""
 
-    def __init__(self, targets: dict[str, tuple[ModbusPeer, int]], period_s: float):
+    def __init__(self, targets: dict[str, tuple[ModbusPeer, int]], period_s: float,
+                 probes: dict[str, tuple[ModbusPeer, int, int]] | None = None, watch: PeerWatch | None = None):
         self.targets = targets
+        self.probes = probes or {}
         self.period_s = period_s
+        self.watch = watch
         self.count = 0
         self.beats = 0
         self.failures = 0
         self.last_error: str | None = None
+        self.dead: set[str] = set()
         self._stop = threading.Event()
         self.beat()  # one synchronous beat: the PLCs hear the PC before the link's first request
         self._thread = threading.Thread(target=self._run, name="cellio-pc-heartbeat", daemon=True)
@@ -53,13 +61,25 @@ class PcHeartbeat:
 
     def beat(self) -> None:
         self.count = self.count % 0xFFFF + 1
-        for peer, address in self.targets.values():
-            try:
-                peer.write(address, [self.count], "pc_heartbeat")
-            except InfrastructureError as exc:
-                self.failures += 1
-                self.last_error = str(exc)
+        for key, (peer, address) in self.targets.items():
+            self._ask(key, peer, peer.write, address, [self.count], "pc_heartbeat")
+        for key, (peer, lo, n) in self.probes.items():
+            self._ask(key, peer, peer.read, lo, n, f"{key} control words")
         self.beats += 1
+
+    def _ask(self, key: str, peer: ModbusPeer, request: Callable[..., object], *args: object) -> None:
+        if key in self.dead or self._stop.is_set():
+            return
+        t0 = time.monotonic()
+        try:
+            request(*args)
+        except InfrastructureError as exc:
+            self.failures += 1
+            self.last_error = str(exc)
+            if self.watch is not None and not self._stop.is_set() and isinstance(exc, PeerUnreachable):
+                self.dead.add(key)  # silence or a lost connection; an exception response or a bad frame is an answer
+                self.watch.dead(key, f"{PEER_NAMES[key]} at {peer.host}:{peer.port} stopped answering the PC's "
+                                     f"heartbeat ({time.monotonic() - t0:.2f} s into its request): {exc}")
 
     def _run(self) -> None:
         while not self._stop.wait(self.period_s):
@@ -85,6 +105,7 @@ class ModbusPlcLink(PlcLink):
         self.timing = timing
         self.peers: dict[str, ModbusPeer] = {}
         self.heartbeat: PcHeartbeat | None = None
+        self.watch = PeerWatch()
         keys = [k for k in PEER_NAMES if k in endpoints and endpoints[k] is not None]
         self._words = {p: regmap.peer_words_pdu(p) for p in keys}
         self._blocks = {p: regmap.block_pdu(p) for p in keys}
@@ -99,20 +120,23 @@ class ModbusPlcLink(PlcLink):
                 peer = ModbusPeer(PEER_NAMES[key], host, port, unit, timing)
                 self.peers[key] = peer
                 peer.connect()
-            targets = {}
+            targets, probes = {}, {}
             for key in keys:
                 address = self._words[key].get("pc_heartbeat")
+                host, port, unit = endpoints[key]
+                hb = ModbusPeer(f"{PEER_NAMES[key]} (PC heartbeat)", host, port, unit, timing)
                 if address is not None:
-                    host, port, unit = endpoints[key]
-                    hb = ModbusPeer(f"{PEER_NAMES[key]} (PC heartbeat)", host, port, unit, timing)
                     targets[key] = (hb, address)
-            self.heartbeat = PcHeartbeat(targets, timing.pc_heartbeat_period_s)
+                else:  # no pc_heartbeat word (the robot side): its control words are read as often
+                    probes[key] = (hb, *self._blocks[key])
+            self.heartbeat = PcHeartbeat(targets, timing.pc_heartbeat_period_s, probes, self.watch)
         except BaseException:
             self.close()
             raise
 
     # ------------------------------------------------------------------ primitives
     def _read_words(self, peer: str) -> dict[str, int]:
+        self.watch.check(peer)  # a peer the heartbeat found dead fails at once, not after its timeouts
         lo, n = self._blocks[peer]
         regs = self.peers[peer].read(lo, n, f"{peer} control words")
         return {name: regs[addr - lo] for name, addr in self._words[peer].items()}
@@ -132,6 +156,7 @@ class ModbusPlcLink(PlcLink):
 
     def write_words(self, peer: str, values: dict[str, int]) -> None:
         """Write named words, one request per run of adjacent addresses, in address order."""
+        self.watch.check(peer)
         items = sorted((self._words[peer][k], int(v) & 0xFFFF, k) for k, v in values.items())
         run: list[tuple[int, int, str]] = []
         for item in items + [(None, 0, "")]:
@@ -225,6 +250,7 @@ class ModbusPlcLink(PlcLink):
         self.wait("robot", lambda s: s["pose_ack"] == 0, self.timing.handshake_timeout_s,
                   "pose_ack=0 (previous pose handshake closed)")
         start = self.regmap.pdu(self.regmap.robot.poses_start)
+        self.watch.check("robot")
         self.peers["robot"].write(start, regs, "pose block")
         self.write_words("robot", {"pose_job_id": job_id, "pose_valid_mask": mask})
         self.write_words("robot", {"pose_trigger": 1})

@@ -19,6 +19,11 @@ def quiet_pymodbus() -> None:
         log.setLevel(logging.CRITICAL)
 
 
+class PeerUnreachable(InfrastructureError):
+    """No answer: connection refused, lost or reset, or no reply within the request's timeouts (a dead
+    peer). Other InfrastructureErrors of a peer (an exception response, a malformed frame) are answers."""
+
+
 class HeartbeatWatch:
     """A heartbeat is dead when it stays unchanged across reads spanning ``timeout_s``."""
 
@@ -43,6 +48,7 @@ class ModbusPeer:
         from pymodbus.client import ModbusTcpClient
 
         self.name = name
+        self.host, self.port = host, port
         self.label = f"{name} at {host}:{port} (unit {unit_id})"
         self.unit_id = unit_id
         self.timing = timing
@@ -71,7 +77,7 @@ class ModbusPeer:
         attempt = 0
         while not self._connect_quietly():
             if not self._may_retry(attempt, delay, t0):
-                raise InfrastructureError(
+                raise PeerUnreachable(
                     f"{self.label}: cannot connect (refused or unreachable) after {attempt + 1} attempts over "
                     f"{time.monotonic() - t0:.2f} s; is the device on and its Modbus TCP server enabled?")
             attempt += 1
@@ -122,7 +128,7 @@ class ModbusPeer:
                 if attempt == 0:
                     t_fail = time.monotonic()
                 if not self._may_retry(attempt, delay, t_fail):
-                    raise InfrastructureError(
+                    raise PeerUnreachable(
                         f"{self.label}: connection lost during {what}; {attempt} reconnect attempts failed "
                         f"({str(exc).splitlines()[0][:120]})") from None
                 attempt += 1
@@ -134,7 +140,7 @@ class ModbusPeer:
                 self.client.close()  # drop any late reply still in flight
                 msg = str(exc)
                 if "transaction id" in msg:
-                    raise InfrastructureError(
+                    raise PeerUnreachable(
                         f"{self.label}: answered {what} with a late reply to an earlier request "
                         f"(peer slower than timeout_s={self.timing.timeout_s} s)") from None
                 if self._rx:
@@ -142,7 +148,7 @@ class ModbusPeer:
                         f"{self.label}: sent {len(self._rx)} bytes in reply to {what} that are not a valid "
                         f"Modbus/TCP frame: {self._rx[:32].hex(' ')}") from None
                 budget = self.timing.timeout_s * (self.timing.retries + 1)
-                raise InfrastructureError(
+                raise PeerUnreachable(
                     f"{self.label}: no reply to {what} within {budget:.2f} s "
                     f"({self.timing.retries + 1} attempts): peer silent or slower than timeout_s") from None
             except ModbusException as exc:
