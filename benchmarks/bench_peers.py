@@ -85,16 +85,17 @@ def _run(peer: str | None, how: str = "kill", delay_s: float = 0.3, stage: str =
 
 
 def collect(quick: bool = False) -> list[Figure]:
-    base = _run(None)
-    match_s = base.match_wall_s
-    figs = [Figure("peers", "surface_match stage, every peer alive", match_s, "s")]
+    _run(None)  # prepares the matching models (kept in the model cache)
+    match_s = _run(None).match_wall_s or float("nan")
+    figs = [Figure("peers", "surface_match stage (models cached), every peer alive", match_s, "s")]
     repeats = 1 if quick else 3
     cases = (("robot", "kill", "match"), ("slave", "freeze", "match"), ("master", "kill", "match"),
              ("slave", "kill", "scan"))
     for peer, how, stage in cases:
         times, codes = [], []
         for i in range(repeats):
-            k = _run(peer, how, delay_s=0.2 + 0.3 * i if stage == "match" else 0.15 + 0.1 * i, stage=stage)
+            delay_s = (0.2 + 0.6 * i / max(repeats - 1, 1)) * match_s / 2 if stage == "match" else 0.15 + 0.1 * i
+            k = _run(peer, how, delay_s=delay_s, stage=stage)  # the death lands within the stage's first half
             codes.append(k.code)
             times.append(k.t_error - k.t_dead if k.t_error is not None and k.t_dead is not None else float("nan"))
             if k.code != 3:

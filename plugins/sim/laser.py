@@ -29,6 +29,8 @@ from .params import SimLaserParams
 from .world import stream_rng
 
 OCCLUSION_EPS_MM = 1e-3
+#: rays cast per Open3D call (about 0.1 s of one core each)
+CAST_RAYS = 65536
 
 
 class SimLaser(LineScanner):
@@ -174,8 +176,14 @@ class SimLaser(LineScanner):
         for k in range(n_prof):
             key = frozenset(n for n, mv in zip(obs.free_names, moved[k]) if mv)
             groups.setdefault(key, []).append(k)
-        parts = [self._cast(self._scene(T_C_base, meshes, key), ys, o1, d1, np.asarray(prof))
-                 for key, prof in groups.items()]
+        # cast in batches of CAST_RAYS rays: each Open3D call is short, so the run's thread stays interruptible
+        # (a dead peer ends the run within 0.5 s) and the working memory per call is bounded
+        step = max(1, CAST_RAYS // n_px)
+        parts = []
+        for key, prof in groups.items():
+            scene = self._scene(T_C_base, meshes, key)
+            pa = np.asarray(prof)
+            parts += [self._cast(scene, ys, o1, d1, pa[i:i + step]) for i in range(0, len(pa), step)]
         if len(parts) == 1:
             idx, px, prof_i, th, z, seen = parts[0]
         else:
