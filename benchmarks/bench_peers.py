@@ -94,8 +94,7 @@ def collect(quick: bool = False) -> list[Figure]:
     for peer, how, stage in cases:
         times, codes = [], []
         for i in range(repeats):
-            delay_s = (0.2 + 0.6 * i / max(repeats - 1, 1)) * match_s / 2 if stage == "match" else 0.15 + 0.1 * i
-            k = _run(peer, how, delay_s=delay_s, stage=stage)  # the death lands within the stage's first half
+            k = _run(peer, how, delay_s=0.05 + 0.1 * i, stage=stage)  # early in the stage: it cannot end first
             codes.append(k.code)
             times.append(k.t_error - k.t_dead if k.t_error is not None and k.t_dead is not None else float("nan"))
             if k.code != 3:

@@ -4,6 +4,7 @@ checked against the device's own description, and the stream. Imported only when
 from __future__ import annotations
 
 import difflib
+import ipaddress
 import socket
 import struct
 import threading
@@ -48,6 +49,8 @@ class FoundDevice:
     vendor: str
     model: str
     protocol: str
+    #: what Aravis opens it by ("": its ID)
+    open_name: str = ""
 
     def describe(self) -> str:
         return f"{self.id} (serial {self.serial}, {self.address}, {self.vendor} {self.model}, {self.protocol})"
@@ -73,6 +76,16 @@ def choose_device(Aravis: Any, wanted: str | None, timeout_s: float) -> FoundDev
     None found, or not the one wanted: InfrastructureError listing what was found; several found and none
     named: UserInputError (the recipe must say which)."""
     deadline = time.monotonic() + timeout_s
+    host = (wanted or "").strip()
+    if _is_ipv4(host):  # named by address: asked directly, found as soon as it answers
+        while True:
+            hit = probe_address(host, min(0.2, max(0.01, deadline - time.monotonic())))
+            if hit is not None:
+                return hit
+            if time.monotonic() >= deadline:
+                raise InfrastructureError(f"GigE Vision device {wanted!r} not found within {timeout_s:g} s: nothing "
+                                          f"answered discovery at {host}:{GVCP_PORT} (cable, power, the PC's "
+                                          "address on the sensor's subnet, a firewall on UDP 3956?)")
     while True:
         found = discover(Aravis)
         hits = [d for d in found if wanted is None or d.matches(wanted)]
@@ -105,19 +118,48 @@ GVCP_PORT = 3956
 SERIAL_OFFSET, SERIAL_SIZE = 0xD8, 16
 
 
-def discover_serial(host: str = "127.0.0.1", timeout_s: float = 0.2) -> str | None:
-    """Send one GVCP discovery to ``host``:3956; the serial number of the device that answers, or None."""
+def _ack(host: str, timeout_s: float) -> bytes | None:
+    """One GVCP discovery sent to ``host``:3956; the device's discovery ack (header and bootstrap data)."""
     cmd = struct.pack(">BBHHH", 0x42, 0x11, 0x0002, 0, 1)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.settimeout(timeout_s)
         try:
             s.sendto(cmd, (host, GVCP_PORT))
             data, _ = s.recvfrom(1024)
-        except OSError:  # timeout, or ICMP port unreachable
+        except OSError:  # timeout, or ICMP port unreachable, or not an IPv4 address
             return None
     if len(data) < 8 + SERIAL_OFFSET + SERIAL_SIZE or struct.unpack(">H", data[2:4])[0] != 0x0003:
         return None
-    return data[8 + SERIAL_OFFSET: 8 + SERIAL_OFFSET + SERIAL_SIZE].split(b"\0", 1)[0].decode("ascii", "replace")
+    return data
+
+
+def _text(data: bytes, offset: int, size: int) -> str:
+    return data[8 + offset: 8 + offset + size].split(b"\0", 1)[0].decode("ascii", "replace")
+
+
+def discover_serial(host: str = "127.0.0.1", timeout_s: float = 0.2) -> str | None:
+    """Send one GVCP discovery to ``host``:3956; the serial number of the device that answers, or None."""
+    data = _ack(host, timeout_s)
+    return None if data is None else _text(data, SERIAL_OFFSET, SERIAL_SIZE)
+
+
+def probe_address(host: str, timeout_s: float) -> FoundDevice | None:
+    """The GigE Vision device at IPv4 address ``host``, asked directly (one unicast discovery, answered in
+    milliseconds, where Aravis's discovery pass waits its full second), or None if nothing answers. Its ID
+    is Aravis's: manufacturer-model-serial."""
+    data = _ack(host, timeout_s)
+    if data is None:
+        return None
+    vendor, model, serial = _text(data, 0x48, 32), _text(data, 0x68, 32), _text(data, SERIAL_OFFSET, SERIAL_SIZE)
+    return FoundDevice(f"{vendor}-{model}-{serial}", serial, host, vendor, model, "GigEVision", open_name=host)
+
+
+def _is_ipv4(text: str) -> bool:
+    try:
+        ipaddress.IPv4Address(text)
+    except ValueError:
+        return False
+    return True
 
 
 # ---------------------------------------------------------------------------------------------- features

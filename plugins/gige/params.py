@@ -31,7 +31,10 @@ class GigeProfilerParams(StrictModel):
     device: str | None = Field(
         None, description="the device to open: its Aravis ID (vendor-model-serial, as `arv-tool-0.8` lists it), "
         "serial number or IP address; None: the only device found")
-    discovery_timeout_s: float = Field(3.0, gt=0, le=60, description="look for the device this long at most")
+    discovery_timeout_s: float = Field(
+        1.0, gt=0, le=60, description="look for the device this long at most: a device named by IP address is "
+        "asked directly and found as soon as it answers (milliseconds); otherwise one Aravis discovery pass "
+        "takes about 1 s")
     features: dict[str, FeatureValue] = Field(
         default_factory=dict,
         description="GenICam features to set, in this order (e.g. CameraMode, EnableDC0/EnableDC2, "

@@ -31,6 +31,10 @@ from .device import (
 )
 from .params import MAX_PROFILES, GigeProfilerParams
 
+#: close() waits this long for the stream's stop, and as long for leave_control (a live device answers
+#: GVCP in milliseconds; a dead one would hold the caller for Aravis's retries)
+CLOSE_WAIT_S = 0.5
+
 
 class GigeProfiler(LineScanner):
     def __init__(self, params: GigeProfilerParams):
@@ -46,8 +50,11 @@ class GigeProfiler(LineScanner):
         self._n_frames = 0
         self._n_profiles = 0
         try:
-            self._camera = A.Camera.new(self.found.id)
+            self._camera = A.Camera.new(self.found.open_name or self.found.id)
         except GError as exc:
+            if self.found.protocol == "GigEVision" and discover_serial(self.found.address, 0.2) is None:
+                raise InfrastructureError(f"{self.label}: answered discovery, then stopped answering while it was "
+                                          f"being opened ({exc}): link or power lost") from None
             raise InfrastructureError(f"{self.label}: cannot open it ({exc}); is another program its "
                                       "controller (arv-viewer, a second run)?") from None
         try:
@@ -231,30 +238,24 @@ class GigeProfiler(LineScanner):
         return self._stream
 
     def _stop_stream(self, failed: bool = False) -> None:
-        """Stop acquisition and drop the stream. After a failed pass the device may be gone, and every GVCP
-        command to a dead device waits out Aravis's retries (seconds): then the stop runs in the background,
-        and the next :meth:`arm` waits for it (bounded), so an error is reported at once."""
+        """Stop acquisition and drop the stream, in the background: the device may be gone (after a failed
+        pass, or just after the last frame), and every GVCP command to a dead device waits out Aravis's
+        retries (seconds). The next :meth:`arm` waits for the stop (bounded) and :meth:`close` gives it
+        ``CLOSE_WAIT_S``, so a pass returns, or an error is reported, at once."""
         if self._stream is None:
             return
-        if self._lost or failed:
-            box = [self._camera, self._stream]
-            self._stream = None
-
-            def stop() -> None:
-                try:
-                    box[0].stop_acquisition()
-                except self.GError:  # the device is gone
-                    self._lost = True
-                box.clear()  # the stream's finalizer talks to the device too
-
-            self._stopping = threading.Thread(target=stop, name="gige-stop", daemon=True)
-            self._stopping.start()
-            return
-        try:
-            self._camera.stop_acquisition()
-        except self.GError:  # the device went away meanwhile
-            self._lost = True
+        box = [self._camera, self._stream]
         self._stream = None
+
+        def stop() -> None:
+            try:
+                box[0].stop_acquisition()
+            except self.GError:  # the device is gone
+                self._lost = True
+            box.clear()  # the stream's finalizer talks to the device too
+
+        self._stopping = threading.Thread(target=stop, name="gige-stop", daemon=True)
+        self._stopping.start()
 
     def _wait_stopped(self) -> None:
         t = self._stopping
@@ -265,23 +266,35 @@ class GigeProfiler(LineScanner):
                 self._lost = True
 
     def close(self) -> None:
+        """Give control of the device back, bounded: at most ``CLOSE_WAIT_S`` for the stream's stop and as
+        long for ``leave_control``; a device that stopped answering is released in a daemon thread (its
+        GVCP retries and Aravis's finalizers never block the caller)."""
         self._stop_stream()
-        pending = self._stopping is not None and self._stopping.is_alive()
-        if self._lost or pending:
-            # leaving control of a dead device waits out GVCP retries: never in the caller's thread
-            box = [self._camera, self.__dict__.pop("features", None)]
-            self._camera = None
+        t = self._stopping
+        if t is not None and not self._lost:
+            t.join(CLOSE_WAIT_S)
+        pending = t is not None and t.is_alive()
+        box = [self._camera, self.__dict__.pop("features", None)]
+        self._camera = None
+        if self._lost or pending or box[0] is None:
             release_in_background(box)
             return
-        self.__dict__.pop("features", None)
-        camera, self._camera = self._camera, None
-        if camera is not None:
-            # give control back now: a traceback may keep a wrapper of the device alive, and its heartbeat
-            # would keep the device ours, so the next connection could not write
+        # give control back now: a traceback may keep a wrapper of the device alive, and its heartbeat would
+        # keep the device ours, so the next connection could not write
+        done = threading.Event()
+
+        def leave() -> None:
             try:
-                camera.get_device().leave_control()
+                box[0].get_device().leave_control()
             except self.GError:  # it went away at the last moment
                 self._lost = True
+            finally:
+                done.set()
+                box.clear()
+
+        threading.Thread(target=leave, name="gige-leave-control", daemon=True).start()
+        if not done.wait(CLOSE_WAIT_S):
+            self._lost = True  # no answer: the device is gone; the thread finishes on its own
 
 
 def make_gige_profiler(params: GigeProfilerParams, bctx: Any) -> GigeProfiler:
