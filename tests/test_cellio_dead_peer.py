@@ -25,7 +25,7 @@ DEAD_PEER_S = 0.5
 class BusyParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     peer: str = "robot"
-    how: str = "kill"  # kill: the server goes away; freeze: it stops answering (a stopped process)
+    how: str = "kill"  # kill: the server goes away; freeze: it stops answering (a stopped process); none
     busy_s: float = 10.0
 
 
@@ -43,7 +43,7 @@ class BusyMatcher:
         plugin.port, plugin.link = peer.port, ctx.plc
         if self.p.how == "kill":
             cell.call(peer.stop)
-        else:
+        elif self.p.how == "freeze":
             peer.reply_delay_s = 60.0
         plugin.t_dead = time.monotonic()
         a = np.random.default_rng(0).random(20_000)
@@ -152,3 +152,31 @@ def test_an_exception_response_is_an_answer_not_a_dead_peer():
     finally:
         lk.cell.peers["robot"].exception_code = None
         lk.close()
+
+
+class LateDeath(Probe):
+    """Kills the robot side after the last stage and waits until the heartbeat has noticed: the engine's
+    own cycle end and report are never interrupted."""
+
+    @hookimpl
+    def pipeline_stage_end(self, stage, context, wall_s):
+        if stage.instance_name == "match":
+            context.plc.cell.call(context.plc.cell.peers["robot"].stop)
+            t0 = time.monotonic()
+            while context.plc.watch.fault is None and time.monotonic() - t0 < 2.0:
+                time.sleep(0.01)
+            self.noticed = context.plc.watch.fault is not None
+
+
+def test_a_peer_dying_after_the_last_stage_interrupts_nothing(tmp_path):
+    probe = LateDeath()
+    plugins = load_plugins(extra=[("dead_peer_test", probe)])
+    path = tmp_path / "dead_peer.yaml"
+    path.write_text(RECIPE)
+    loaded = load_recipe(path, plugins.registry, ["stages.match.params.busy_s=0.0",
+                                                  "stages.match.params.how=none"])
+    code, report = Engine(loaded, plugins, tmp_path / "out", run_options={"probe": probe}).run()
+    assert probe.noticed and not probe.errors
+    assert code == 0, report["failure"]  # the cycle's work was done; the live master heard its result
+    assert report["extra"]["line"]["result_reported"] == {"job": 1, "success": True}
+    assert (tmp_path / "out" / "report.json").exists()
