@@ -120,3 +120,21 @@ def test_a_run_whose_device_dies_after_the_last_frame_ends_at_once(tmp_path, mon
     assert code == 0, report["failure"]  # every frame of the pass arrived: the scan is whole
     assert t_end - proxies[0].t_kill < 1.5, t_end - proxies[0].t_kill
     assert (tmp_path / "run" / "report.json").exists()
+
+
+def test_the_next_pass_of_a_device_lost_after_the_last_frame_fails_within_1_s_of_the_frame_timeout():
+    with emulator() as emu:
+        prof = GigeProfiler(recipe_params())
+        try:
+            prof.arm()
+            proxy = _KillAfterLast(prof._stream, emu, prof._n_frames)
+            prof._stream = proxy
+            prof.finish()
+            t0 = time.monotonic()
+            with pytest.raises(InfrastructureError, match=r"stopped answering .*link or power lost") as e:
+                prof.arm()  # the line's next brace
+            dt = time.monotonic() - t0
+        finally:
+            prof.close()
+    assert e.value.exit_code == EXIT_INFRA and ID in str(e.value) and "127.0.0.1" in str(e.value)
+    assert dt < prof.p.frame_timeout_s + 1.0, dt

@@ -142,8 +142,10 @@ class GigeProfiler(LineScanner):
         A = self.A
         self._stop_stream()
         self._wait_stopped()
-        if self._lost:
-            raise InfrastructureError(f"{self.label} stopped answering (no frames, GVCP not acknowledged)")
+        if self._lost or not self._answers():  # asked first: every GVCP command to a dead device waits seconds
+            self._lost = True
+            raise InfrastructureError(f"{self.label} stopped answering (GVCP not acknowledged, no answer to "
+                                      "discovery): link or power lost")
         n = int(expected_profiles or self.p.n_profiles())
         if not 1 <= n <= MAX_PROFILES:
             raise UserInputError(f"{self.label}: a pass of {n} profiles (1 to {MAX_PROFILES})")
@@ -257,10 +259,20 @@ class GigeProfiler(LineScanner):
         self._stopping = threading.Thread(target=stop, name="gige-stop", daemon=True)
         self._stopping.start()
 
+    def _answers(self) -> bool:
+        """The device answers a GVCP discovery sent to it now (a device of another protocol is assumed to)."""
+        return self.found.protocol != "GigEVision" or discover_serial(self.found.address, 0.2) is not None
+
     def _wait_stopped(self) -> None:
+        """Wait for the previous pass's stop: a live device stops in milliseconds; one still stopping after
+        ``frame_timeout_s`` that no longer answers discovery is lost (no wait for Aravis's retries)."""
         t = self._stopping
         if t is not None:
-            t.join(timeout=10.0)
+            t.join(timeout=self.p.frame_timeout_s)
+            if t.is_alive() and not self._answers():
+                self._lost = True
+            else:
+                t.join(timeout=10.0)
             self._stopping = None
             if t.is_alive():
                 self._lost = True
