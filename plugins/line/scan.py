@@ -17,7 +17,8 @@ from pipeline_core.variant import StrictModel
 
 
 class LineScanParams(StrictModel):
-    plc_timeout_s: float = Field(30.0, gt=0, description="wait for the brace / the axis pass at most this long")
+    plc_timeout_s: float = Field(30.0, gt=0, le=3600,
+                                 description="wait for the brace / the axis pass at most this long")
     min_points: int = Field(1000, ge=0, description="fewer points than this: the scanner is treated as faulty")
     rescans: int = Field(0, ge=0, le=5, description="a pass that lost profiles is repeated (axis pass included) "
                          "up to this many times; 0: a lost profile is an infrastructure error (exit 3)")
