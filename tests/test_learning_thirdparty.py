@@ -20,7 +20,7 @@ from earphone_plugins.learning.stages import RegressorParams
 from pipeline_core.engine import Engine
 from pipeline_core.errors import UserInputError
 from pipeline_core.plugins import load_plugins
-from pipeline_core.recipe import load_recipe
+from pipeline_core.recipe import SCHEMA_VERSION, load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 TAUGHT = ROOT / "recipes" / "models" / "taught" / "left_pose0_rho0.6.csv"
@@ -49,7 +49,7 @@ def test_it_registers_as_the_builtins_do(plugins):
 
 def _issues(plugins, tmp_path: Path, plugin: str, params: str) -> list:
     recipe = tmp_path / f"{plugin}.yaml"
-    recipe.write_text(f"schema_version: 2\nname: x\nstages:\n  - {{kind: regressor, plugin: {plugin}, "
+    recipe.write_text(f"schema_version: {SCHEMA_VERSION}\nname: x\nstages:\n  - {{kind: regressor, plugin: {plugin}, "
                       f"params: {params}}}\n")
     with pytest.raises(UserInputError) as ei:
         load_recipe(recipe, plugins.registry, check_files=False)
@@ -107,8 +107,8 @@ def test_it_trains_saves_loads_and_runs_as_the_builtins(plugins, tmp_path):
     recipe = tmp_path / "r.yaml"
     for name in (BUILTIN, THIRD):
         for params in (f"{{data: {TAUGHT}}}", f"{{model: {name}.npz}}"):
-            recipe.write_text(f"schema_version: 2\nname: x\nstages:\n  - {{kind: regressor, plugin: {name}, "
-                              f"params: {params}}}\n")
+            recipe.write_text(f"schema_version: {SCHEMA_VERSION}\nname: x\nstages:\n"
+                              f"  - {{kind: regressor, plugin: {name}, params: {params}}}\n")
             code, report = Engine(load_recipe(recipe, plugins.registry), plugins, tmp_path / "run").run()
             assert code == 0, report
             assert report["extra"]["theta_model"]["method"] == name
