@@ -107,7 +107,7 @@ def sim_cases(n: int, laser: dict | None = None):
 
 
 def run(n_scans: int, n_sim: int, n_baseline: int, laser: dict | None = None) -> dict:
-    from earphone_plugins.matching.model import variant_models
+    from earphone_plugins.matching.cache import variant_models
     from earphone_plugins.matching.register import rotation_angle_deg
     from earphone_plugins.matching.stage import SurfaceMatchParams, match_brace
     from pipeline_core.variant import Variant
@@ -190,7 +190,7 @@ PRE_LINE = {"horn_refine_points": None}
 def run_braces(n: int, n_sim: int) -> dict:
     """Per-brace time (CPU and wall) and accuracy of surface_match on 4-part line braces, with the line's
     settings and, interleaved on the same scans in the same process, the settings before the line."""
-    from earphone_plugins.matching.model import variant_models
+    from earphone_plugins.matching.cache import variant_models
     from earphone_plugins.matching.register import rotation_angle_deg
     from earphone_plugins.matching.stage import SurfaceMatchParams, match_brace
     from pipeline_core.variant import Variant

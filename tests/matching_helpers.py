@@ -21,7 +21,7 @@ def variant(**kw) -> Variant:
 
 @lru_cache(maxsize=4)
 def models(variant_json: str | None = None):
-    from earphone_plugins.matching.model import variant_models
+    from earphone_plugins.matching.cache import variant_models
 
     v = Variant.model_validate_json(variant_json) if variant_json else Variant()
     return variant_models(v)

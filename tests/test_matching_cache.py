@@ -72,8 +72,7 @@ def test_truncated_or_swapped_cache_file_is_rebuilt(tmp_path, monkeypatch):
 def test_changed_mesh_file_is_rebuilt_through_the_default_cache(tmp_path, monkeypatch):
     """The stage's default cache is the user's cache folder; editing the housing mesh in place (same path)
     builds a new model, never the stale one."""
-    from earphone_plugins.matching.cache import default_cache_dir
-    from earphone_plugins.matching.model import variant_models
+    from earphone_plugins.matching.cache import default_cache_dir, variant_models
     from earphone_plugins.parts import housing_mesh
     from pipeline_core.variant import HousingSpec
 

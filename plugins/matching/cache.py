@@ -18,11 +18,16 @@ import os
 import sys
 import zipfile
 from dataclasses import fields
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from earphone_plugins.parts import TriMesh
+from earphone_plugins.parts import TriMesh, horn_mesh, housing_mesh, load_mesh_mm
+from pipeline_core.errors import UserInputError
+from pipeline_core.variant import Variant
+
+from . import model
 
 FORMAT = 1
 _SCALARS = ("top_spacing_mm", "footprint_area_mm2", "height_mm", "base_z_mm", "grid_mm")
@@ -50,41 +55,35 @@ def model_key(mesh: TriMesh, name: str, **build_kw) -> str:
     return h.hexdigest()[:20]
 
 
-def save_model(model, path: Path, key: str = "") -> None:
+def save_model(built: model.SurfaceModel, path: Path, key: str = "") -> None:
     from pipeline_core.engine import write_atomic
 
-    from .model import SurfaceModel
-
-    arrays = {f.name: getattr(model, f.name) for f in fields(SurfaceModel)
-              if isinstance(getattr(model, f.name), np.ndarray)}
-    arrays.update({k: np.asarray(getattr(model, k)) for k in _SCALARS})
+    arrays = {f.name: getattr(built, f.name) for f in fields(model.SurfaceModel)
+              if isinstance(getattr(built, f.name), np.ndarray)}
+    arrays.update({k: np.asarray(getattr(built, k)) for k in _SCALARS})
     buf = io.BytesIO()
-    np.savez(buf, name=np.asarray(model.name), vertices_mm=model.mesh.vertices_mm, faces=model.mesh.faces,
+    np.savez(buf, name=np.asarray(built.name), vertices_mm=built.mesh.vertices_mm, faces=built.mesh.faces,
              format=np.asarray(FORMAT), key=np.asarray(key), **arrays)
     write_atomic(path, buf.getvalue())
 
 
-def load_model(path: Path, key: str | None = None):
+def load_model(path: Path, key: str | None = None) -> model.SurfaceModel:
     """The model in ``path``; ``ValueError`` when it is not the one ``key`` names (another format or mesh)."""
-    from .model import SurfaceModel
-
     with np.load(path, allow_pickle=False) as z:
         if int(z["format"]) != FORMAT:
             raise ValueError(f"cache format {int(z['format'])} != {FORMAT}")
         if key is not None and ("key" not in z.files or str(z["key"]) != key):
             raise ValueError("cache file holds another model than its name says")
-        kw = {f.name: z[f.name] for f in fields(SurfaceModel) if f.name in z.files and f.name not in _SCALARS}
+        kw = {f.name: z[f.name] for f in fields(model.SurfaceModel) if f.name in z.files and f.name not in _SCALARS}
         kw.update({k: float(z[k]) for k in _SCALARS})
         kw.pop("name", None)
-        return SurfaceModel(name=str(z["name"]), mesh=TriMesh(z["vertices_mm"], z["faces"]), **kw)
+        return model.SurfaceModel(name=str(z["name"]), mesh=TriMesh(z["vertices_mm"], z["faces"]), **kw)
 
 
-def cached_build(mesh: TriMesh, name: str, cache_dir: str | Path | None, **build_kw):
+def cached_build(mesh: TriMesh, name: str, cache_dir: str | Path | None, **build_kw) -> model.SurfaceModel:
     """``build_model(mesh, name, **build_kw)``, read from / written to ``cache_dir`` if given."""
-    from .model import build_model
-
     if cache_dir is None:
-        return build_model(mesh, name, **build_kw)
+        return model.build_model(mesh, name, **build_kw)
     key = model_key(mesh, name, **build_kw)
     path = Path(cache_dir) / f"{name}-{key}.npz"
     if path.exists():
@@ -93,7 +92,55 @@ def cached_build(mesh: TriMesh, name: str, cache_dir: str | Path | None, **build
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # corrupt, truncated or older format: rebuild and replace it
     print(f"building matching model {name} (cached in {cache_dir})", file=sys.stderr)
-    model = build_model(mesh, name, **build_kw)
+    built = model.build_model(mesh, name, **build_kw)
     with contextlib.suppress(OSError):  # a read-only or full cache folder costs the rebuild next time, nothing else
-        save_model(model, path, key)
-    return model
+        save_model(built, path, key)
+    return built
+
+
+@lru_cache(maxsize=32)
+def _cached_variant_model(variant_json: str, part: str, cache_dir: str | None = None) -> model.SurfaceModel:
+    variant = Variant.model_validate_json(variant_json)
+    if part == "horn":
+        return cached_build(horn_mesh(variant, dispensing_angle_deg=0.0), "horn", cache_dir)
+    return cached_build(housing_mesh(variant, side=part), f"{part}_housing", cache_dir)
+
+
+@lru_cache(maxsize=8)
+def _cached_file_model(path: str, mtime: float, name: str, mirror: bool = False,
+                       cache_dir: str | None = None) -> model.SurfaceModel:
+    try:
+        mesh = load_mesh_mm(path)
+    except (FileNotFoundError, ValueError) as exc:
+        raise UserInputError(str(exc)) from None
+    model.check_mesh(mesh, path)
+    if mirror:
+        mesh = mesh.mirrored_x()
+    return cached_build(mesh, name, cache_dir)
+
+
+def variant_models(variant, base_dir: Path | None = None, cache_dir: str | Path | None = None
+                   ) -> dict[str, model.SurfaceModel]:
+    """The three models a brace scan needs: ``left_housing``, ``right_housing`` and ``horn``.
+
+    Generated from the variant's parametric geometry, or, when ``variant.housing.model_mesh``
+    is set, loaded from that file (mm, frame {H}; the right housing is its mirror image).
+    Built once per process; with ``cache_dir`` also kept on disk (:func:`cached_build`).
+    """
+    vjson = variant.model_dump_json()
+    cdir = None if cache_dir is None else str(cache_dir)
+    models = {"horn": _cached_variant_model(vjson, "horn", cdir)}
+    mesh_path = variant.housing.model_mesh
+    if mesh_path:
+        p = Path(mesh_path)
+        if not p.is_absolute() and base_dir is not None:
+            p = Path(base_dir) / p
+        if not p.exists():
+            raise UserInputError(f"variant.housing.model_mesh: file not found: {p}")
+        key = (str(p.resolve()), p.stat().st_mtime)
+        models["left_housing"] = _cached_file_model(*key, "left_housing", False, cdir)
+        models["right_housing"] = _cached_file_model(*key, "right_housing", True, cdir)
+    else:
+        models["left_housing"] = _cached_variant_model(vjson, "left", cdir)
+        models["right_housing"] = _cached_variant_model(vjson, "right", cdir)
+    return models

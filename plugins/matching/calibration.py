@@ -105,8 +105,9 @@ def calibrate_from_manifest(manifest: Path, seed: int = 0) -> tuple[np.ndarray, 
     from pipeline_core.yamlpos import safe_load_bounded
 
     from .brace import match_scene
+    from .cache import variant_models
     from .io import read_model_mesh, read_scene
-    from .model import build_model, variant_models
+    from .model import build_model
 
     src = str(manifest)
     try:

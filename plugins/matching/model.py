@@ -16,12 +16,10 @@ how the brace holds housings and the nest holds the horn.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
-from earphone_plugins.parts import TriMesh, horn_mesh, housing_mesh, load_mesh_mm
+from earphone_plugins.parts import TriMesh
 from pipeline_core.errors import UserInputError
 
 GRID_MARGIN_MM = 2.5
@@ -253,60 +251,6 @@ def build_model(mesh: TriMesh, name: str, top_spacing_mm: float = 0.4, grid_mm: 
     )
     model._scene = scene
     return model
-
-
-@lru_cache(maxsize=32)
-def _cached_variant_model(variant_json: str, part: str, cache_dir: str | None = None) -> SurfaceModel:
-    from pipeline_core.variant import Variant
-
-    from .cache import cached_build
-
-    variant = Variant.model_validate_json(variant_json)
-    if part == "horn":
-        return cached_build(horn_mesh(variant, dispensing_angle_deg=0.0), "horn", cache_dir)
-    return cached_build(housing_mesh(variant, side=part), f"{part}_housing", cache_dir)
-
-
-@lru_cache(maxsize=8)
-def _cached_file_model(path: str, mtime: float, name: str, mirror: bool = False,
-                       cache_dir: str | None = None) -> SurfaceModel:
-    from .cache import cached_build
-
-    try:
-        mesh = load_mesh_mm(path)
-    except (FileNotFoundError, ValueError) as exc:
-        raise UserInputError(str(exc)) from None
-    check_mesh(mesh, path)
-    if mirror:
-        mesh = mesh.mirrored_x()
-    return cached_build(mesh, name, cache_dir)
-
-
-def variant_models(variant, base_dir: Path | None = None, cache_dir: str | Path | None = None
-                   ) -> dict[str, SurfaceModel]:
-    """The three models a brace scan needs: ``left_housing``, ``right_housing`` and ``horn``.
-
-    Generated from the variant's parametric geometry, or, when ``variant.housing.model_mesh``
-    is set, loaded from that file (mm, frame {H}; the right housing is its mirror image).
-    Built once per process; with ``cache_dir`` also kept on disk (``cache.py``).
-    """
-    vjson = variant.model_dump_json()
-    cdir = None if cache_dir is None else str(cache_dir)
-    models = {"horn": _cached_variant_model(vjson, "horn", cdir)}
-    mesh_path = variant.housing.model_mesh
-    if mesh_path:
-        p = Path(mesh_path)
-        if not p.is_absolute() and base_dir is not None:
-            p = Path(base_dir) / p
-        if not p.exists():
-            raise UserInputError(f"variant.housing.model_mesh: file not found: {p}")
-        key = (str(p.resolve()), p.stat().st_mtime)
-        models["left_housing"] = _cached_file_model(*key, "left_housing", False, cdir)
-        models["right_housing"] = _cached_file_model(*key, "right_housing", True, cdir)
-    else:
-        models["left_housing"] = _cached_variant_model(vjson, "left", cdir)
-        models["right_housing"] = _cached_variant_model(vjson, "right", cdir)
-    return models
 
 
 def model_from_reference_scan(points_mm: np.ndarray, name: str = "reference", max_edge_mm: float = 0.6,

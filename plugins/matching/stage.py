@@ -133,8 +133,8 @@ class SurfaceMatchStage:
     calibration are prepared here, so a brace pays only for its own scan."""
 
     def __init__(self, params: SurfaceMatchParams, ctx):
+        from .cache import variant_models
         from .calibration import load_calibration
-        from .model import variant_models
 
         self.p = params
         recipe_dir = Path(ctx.loaded.recipe_dir)

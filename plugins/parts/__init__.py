@@ -5,7 +5,6 @@ surface the scanner sees and the model the matcher looks for come from one defin
 """
 
 from .geometry import (
-    TriMesh,
     horn_mesh,
     housing_collision_boxes,
     housing_mesh,
@@ -13,5 +12,7 @@ from .geometry import (
     part_mesh,
     side_sign,
 )
+from .mesh import TriMesh, box_mesh
 
-__all__ = ["TriMesh", "horn_mesh", "housing_collision_boxes", "housing_mesh", "load_mesh_mm", "part_mesh", "side_sign"]
+__all__ = ["TriMesh", "box_mesh", "horn_mesh", "housing_collision_boxes", "housing_mesh", "load_mesh_mm", "part_mesh",
+           "side_sign"]

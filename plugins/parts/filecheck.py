@@ -30,6 +30,8 @@ import numpy as np
 from pipeline_core.errors import Issue, UserInputError
 from pipeline_core.limits import check_regular, limit, refuse
 
+from .mesh import TriMesh
+
 PLY_TYPES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
              "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 HEADER_MAX = 64 << 10
@@ -305,10 +307,8 @@ def check_faces(path, faces: np.ndarray, n_vertices: int, declared: dict[str, in
         raise bad(path, f"a face refers to vertex {int(faces.max())}; the file has {n_vertices} vertices")
 
 
-def checked_mesh(path, vertices: np.ndarray, faces: np.ndarray, declared: dict[str, int]):
+def checked_mesh(path, vertices: np.ndarray, faces: np.ndarray, declared: dict[str, int]) -> TriMesh:
     """A TriMesh of what Open3D read, after the post-read checks."""
-    from .geometry import TriMesh
-
     v = check_points(path, vertices, declared, allow_nan=False)
     check_faces(path, faces, len(v), declared)
     return TriMesh(v, faces)

@@ -12,7 +12,6 @@ about z, measured from +x.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,51 +19,13 @@ import numpy as np
 
 from pipeline_core.variant import Variant
 
+from .filecheck import checked_mesh, precheck
+from .mesh import TriMesh, box_mesh
+
 TAB_WIDTH_FRAC = 0.45  # tab width as a fraction of the housing side
 TAB_DEPTH_MM = 3.0  # how far the tab sticks out of the block
 TAB_RISE_MM = 1.5  # how much higher than the top face the tab is
 CHAMFER_MM = 3.0  # chamfer on one corner (breaks the mirror symmetry about x)
-
-
-@dataclass
-class TriMesh:
-    """A triangle mesh in millimetres: ``vertices_mm`` (N, 3), ``faces`` (M, 3) int."""
-
-    vertices_mm: np.ndarray
-    faces: np.ndarray
-
-    def transformed(self, T: np.ndarray) -> TriMesh:
-        v = self.vertices_mm @ T[:3, :3].T + T[:3, 3]
-        return TriMesh(v, self.faces.copy())
-
-    def concat(self, other: TriMesh) -> TriMesh:
-        return TriMesh(
-            np.vstack([self.vertices_mm, other.vertices_mm]),
-            np.vstack([self.faces, other.faces + len(self.vertices_mm)]),
-        )
-
-    def area_mm2(self) -> float:
-        v = self.vertices_mm[self.faces]
-        return float(0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1).sum())
-
-    def mirrored_x(self) -> TriMesh:
-        """The mirror image about the yz plane (x -> -x), faces turned so normals still point out."""
-        m = self.transformed(np.diag([-1.0, 1.0, 1.0, 1.0]))
-        m.faces = m.faces[:, ::-1].copy()
-        return m
-
-    def sample_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` points spread uniformly over the surface (area-weighted triangles, uniform inside each)."""
-        v = self.vertices_mm[self.faces]
-        area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
-        if n <= 0 or len(v) == 0 or area.sum() <= 0:
-            return np.zeros((0, 3))
-        tri = rng.choice(len(v), size=n, p=area / area.sum())
-        a, b = rng.random(n), rng.random(n)
-        flip = a + b > 1.0
-        a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
-        t = v[tri]
-        return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
 
 
 def side_sign(side: str) -> float:
@@ -72,24 +33,6 @@ def side_sign(side: str) -> float:
     if side not in ("left", "right"):
         raise ValueError(f"side must be 'left' or 'right', got {side!r}")
     return 1.0 if side == "left" else -1.0
-
-
-def _box(center, half, yaw_rad: float = 0.0) -> TriMesh:
-    sx, sy, sz = half
-    corners = np.array([[x, y, z] for x in (-sx, sx) for y in (-sy, sy) for z in (-sz, sz)], dtype=float)
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-    v = corners @ R.T + np.asarray(center, float)
-    # indices: bit2=x, bit1=y, bit0=z
-    f = [
-        (0, 2, 6), (0, 6, 4),  # z-
-        (1, 5, 7), (1, 7, 3),  # z+
-        (0, 1, 3), (0, 3, 2),  # x-
-        (4, 6, 7), (4, 7, 5),  # x+
-        (0, 4, 5), (0, 5, 1),  # y-
-        (2, 3, 7), (2, 7, 6),  # y+
-    ]
-    return TriMesh(v, np.array(f, dtype=np.int64))
 
 
 def _footprint(variant: Variant) -> np.ndarray:
@@ -154,7 +97,7 @@ def housing_mesh(variant: Variant, side: str | None = None, segments: int = 96) 
     mesh = TriMesh(np.vstack(verts), np.array(faces, dtype=np.int64))
     a = h.outer_size_mm / 2
     tab_half = (TAB_DEPTH_MM / 2, a * TAB_WIDTH_FRAC, (h.height_mm + TAB_RISE_MM) / 2)
-    tab = _box((a + TAB_DEPTH_MM / 2 - 1e-3, -a * 0.25, -h.height_mm + tab_half[2]), tab_half)
+    tab = box_mesh((a + TAB_DEPTH_MM / 2 - 1e-3, -a * 0.25, -h.height_mm + tab_half[2]), tab_half)
     mesh = mesh.concat(tab)
     if side_sign(side) < 0:
         M = np.diag([-1.0, 1.0, 1.0, 1.0])
@@ -221,7 +164,7 @@ def horn_mesh(variant: Variant, dispensing_angle_deg: float, segments: int = 64)
     for k in range(n):
         a_k = centre - width / 2 + width * (k + 0.5) / n
         hk = 0.35 + 0.25 * np.sin(3.1 * k + 0.7) ** 2
-        bead = _box((0.8 * r * np.cos(a_k), 0.8 * r * np.sin(a_k), H + hk / 2),
+        bead = box_mesh((0.8 * r * np.cos(a_k), 0.8 * r * np.sin(a_k), H + hk / 2),
                     (0.22 * r, r * width / n * 0.55, hk / 2), a_k)
         mesh = mesh.concat(bead)
     return mesh
@@ -234,8 +177,6 @@ def load_mesh_mm(path: str | Path) -> TriMesh:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"mesh file not found: {path}")
-    from .filecheck import checked_mesh, precheck
-
     declared = precheck(path, mesh=True)  # a torn or hostile file: UserInputError naming it
     m = o3d.io.read_triangle_mesh(path)
     if len(m.triangles) == 0:
