@@ -27,8 +27,8 @@ def soak(handshakes: int) -> tuple[dict[str, list[float]], list[float], int, flo
     """Run full cycles (4 handshakes each); returns latencies per handshake, bare reads, errors, wall."""
     from pymodbus.client import ModbusTcpClient
 
-    from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
-    from earphone_plugins.cellio.simcell import SimPlcLink
+    from earphone_plugins.sim.plc.cell import SimPlcLink
+    from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
     from pipeline_core.errors import PipelineError
 
     params = SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0, brace_interval_s=0.0, scan_travel_s=0.0))

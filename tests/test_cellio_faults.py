@@ -8,9 +8,10 @@ import pytest
 from cellio_helpers import GarbageServer, TcpProxy, free_port, short_reply
 
 from earphone_plugins.cellio.link import ModbusPlcLink
-from earphone_plugins.cellio.params import LinkTiming, SimBehaviour
+from earphone_plugins.cellio.params import LinkTiming
 from earphone_plugins.cellio.regmap import FaultCode, RegisterMap
-from earphone_plugins.cellio.simcell import SimCell
+from earphone_plugins.sim.plc.cell import SimCell
+from earphone_plugins.sim.plc.params import SimBehaviour
 from pipeline_core.errors import InfrastructureError
 
 POSES = {"horn": [250.0, 200.0, 80.0, 0.0, 3.1416, 0.0]}

@@ -9,9 +9,10 @@ import pytest
 from pydantic import BaseModel, ConfigDict
 
 from earphone_plugins.cellio.link import ModbusPlcLink
-from earphone_plugins.cellio.params import LinkTiming, SimBehaviour, SimPlcParams
+from earphone_plugins.cellio.params import LinkTiming
 from earphone_plugins.cellio.regmap import RegisterMap
-from earphone_plugins.cellio.simcell import SimCell, SimPlcLink
+from earphone_plugins.sim.plc.cell import SimCell, SimPlcLink
+from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 from pipeline_core import hookimpl
 from pipeline_core.errors import InfrastructureError, StageFailed
 
@@ -200,7 +201,7 @@ def test_sim_plc_recipe_runs_through_the_engine_and_closes_its_servers(tmp_path:
     assert report["extra"]["cellio_handshake"] == {"job_id": 1}
     assert loaded.backend_params["plc"].timing.retries == 2
     # nothing is left listening: the ports were closed with the run
-    assert not [t for t in threading.enumerate() if t.name == "cellio-sim-cell"]
+    assert not [t for t in threading.enumerate() if t.name == "sim-plc-cell"]
 
 
 def test_bad_sim_plc_params_are_located_in_the_recipe(tmp_path: Path):

@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
 from earphone_plugins.cellio.regmap import FaultCode, PeerStatus
+from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 from pipeline_core.errors import InfrastructureError
 
 pytest.importorskip("pymodbus")
@@ -15,7 +15,7 @@ pytest.importorskip("pymodbus")
 
 @pytest.fixture
 def link():
-    from earphone_plugins.cellio.simcell import SimPlcLink
+    from earphone_plugins.sim.plc.cell import SimPlcLink
 
     lk = SimPlcLink(SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0, scan_travel_s=5.0,
                                                         brace_interval_s=0.0)))

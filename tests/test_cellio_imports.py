@@ -1,4 +1,5 @@
-"""The cellio plugin registers on a machine without pymodbus or ur_rtde, and says what to install."""
+"""The cellio plugin (and the sim plugin's simulated PLCs) register on a machine without pymodbus or ur_rtde, and
+say what to install."""
 
 from __future__ import annotations
 
@@ -11,9 +12,12 @@ for name in ("pymodbus", "rtde_control", "rtde_receive", "rtde_io"):
     sys.modules[name] = None  # import fails as if not installed
 from pipeline_core.plugins import load_plugins
 reg = load_plugins().registry
-print(sorted(n for (k, n), i in reg.backends.items() if i.provider.startswith("cellio")))
-from earphone_plugins.cellio.backends import make_sim_plc, make_ur_rtde
-from earphone_plugins.cellio.params import SimPlcParams, UrRtdeParams
+print(sorted(n for (k, n), i in reg.backends.items() if i.provider.startswith(("cellio", "sim")) and k == "plc"
+             or i.provider.startswith("cellio")))
+from earphone_plugins.cellio.backends import make_ur_rtde
+from earphone_plugins.cellio.params import UrRtdeParams
+from earphone_plugins.sim.backends import make_sim_plc
+from earphone_plugins.sim.plc.params import SimPlcParams
 for make, params in ((make_sim_plc, SimPlcParams()), (make_ur_rtde, UrRtdeParams(host="10.0.0.5"))):
     try:
         make(params, None)

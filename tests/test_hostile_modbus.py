@@ -20,9 +20,10 @@ from pydantic import ValidationError
 
 from earphone_plugins.cellio.link import ModbusPlcLink
 from earphone_plugins.cellio.mbserver import HoldingRegisterServer, client_filter
-from earphone_plugins.cellio.params import LinkTiming, SimBehaviour, SimPlcParams
+from earphone_plugins.cellio.params import LinkTiming
 from earphone_plugins.cellio.regmap import FaultCode, PeerStatus, RegisterMap
-from earphone_plugins.cellio.simcell import SimCell
+from earphone_plugins.sim.plc.cell import SimCell
+from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 
 MAP = RegisterMap()
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

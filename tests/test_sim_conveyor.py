@@ -1,4 +1,4 @@
-"""Line mode: the simulated PLC's real Modbus handshakes drive the sim world's conveyor (plugins/cellio/conveyor.py)."""
+"""Line mode: the simulated PLC's real Modbus handshakes drive the sim world's conveyor (sim/plc/conveyor.py)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from sim_helpers import make_cell
 
-from earphone_plugins.cellio.backends import make_sim_plc
-from earphone_plugins.cellio.conveyor import ConveyorSimPlcLink
-from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
-from earphone_plugins.cellio.simcell import SimPlcLink
+from earphone_plugins.sim.backends import make_sim_plc
+from earphone_plugins.sim.plc.cell import SimPlcLink
+from earphone_plugins.sim.plc.conveyor import ConveyorSimPlcLink
+from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 from pipeline_core.engine import BackendContext
 from pipeline_core.recipe import LineBlock
 from pipeline_core.variant import Variant

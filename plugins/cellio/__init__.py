@@ -1,5 +1,5 @@
-"""cellio: the cell's I/O. Modbus TCP handshakes with the PLCs and the robot (simulated and
-real), the ATI Net F/T over RDT/UDP and the UR robot over ur_rtde.
+"""cellio: the cell's I/O. Modbus TCP handshakes with the PLCs and the robot, the ATI Net F/T over RDT/UDP
+and the UR robot over ur_rtde (the simulated PLCs that answer the same protocol are the sim plugin's).
 
 Only hookimpls here; pymodbus, ur_rtde and the servers are imported when a backend is built.
 """
@@ -21,10 +21,8 @@ def _factory(name: str):
 
 @hookimpl
 def pipeline_register_backends(register) -> None:
-    from .params import ModbusPlcParams, NetFtParams, SimPlcParams, UrRtdeParams
+    from .params import ModbusPlcParams, NetFtParams, UrRtdeParams
 
-    register.backend("plc", "sim_plc", factory=_factory("make_sim_plc"), params=SimPlcParams,
-                     description="simulated master/slave PLC and UR registers: Modbus/TCP servers on loopback")
     register.backend("plc", "modbus_plc", factory=_factory("make_modbus_plc"), params=ModbusPlcParams,
                      description="real master/slave PLC and UR Modbus server over Modbus TCP")
     register.backend("ft_sensor", "netft", factory=_factory("make_netft"), params=NetFtParams,
@@ -35,10 +33,11 @@ def pipeline_register_backends(register) -> None:
 
 @hookimpl
 def pipeline_register_commands(cli) -> None:
-    from .cli import add_serve_commands
-    from .ft_cli import ft
+    from pipeline_core.cli import add_subcommand
+
+    from .ft_cli import ft, serve_netft
     from .robot_cli import robot
 
-    add_serve_commands(cli)
+    add_subcommand(cli, "serve", serve_netft, help="Run simulated devices as network servers.")
     cli.add_command(robot)
     cli.add_command(ft)

@@ -20,19 +20,6 @@ def require_pymodbus() -> None:
         raise InfrastructureError(problem)
 
 
-def make_sim_plc(params, bctx):
-    """The simulated PLCs; in line mode (``bctx.line``) their handshakes also drive the sim world's
-    conveyor (:mod:`.conveyor`)."""
-    require_pymodbus()
-    if bctx.line is None:
-        from .simcell import SimPlcLink
-
-        return SimPlcLink(params)
-    from .conveyor import ConveyorSimPlcLink, SimConveyor
-
-    return ConveyorSimPlcLink(params, SimConveyor(bctx.lookup, bctx.line))
-
-
 def make_modbus_plc(params, bctx):
     require_pymodbus()
     from .link import ModbusPlcLink

@@ -1,7 +1,9 @@
-"""The simulated cell on MuJoCo: robot ``sim_ur5``, F/T sensor ``sim_gamma``, line scanner
-``sim_laser`` and the ``pipeline scan`` command (the stages that drive a line live in the ``line`` plugin).
+"""The simulated cell: on MuJoCo the robot ``sim_ur5``, F/T sensor ``sim_gamma`` and line scanner ``sim_laser``;
+the PLCs ``sim_plc`` (Modbus/TCP servers, :mod:`.plc`) whose handshakes drive the world's conveyor in line mode;
+the ``pipeline scan`` and ``pipeline serve sim-cell`` commands (the stages that drive a line live in the
+``line`` plugin).
 
-Only hookimpls here; MuJoCo and Open3D are imported inside the implementation modules.
+Only hookimpls here; MuJoCo, Open3D and pymodbus are imported inside the implementation modules.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ def _lazy(name: str):
 @hookimpl
 def pipeline_register_backends(register):
     from .params import SimGammaParams, SimLaserParams, SimUR5Params
+    from .plc.params import SimPlcParams
 
     register.backend("robot", "sim_ur5", factory=_lazy("make_robot"), params=SimUR5Params,
                      description="simulated UR5 (MuJoCo) and its world: the stream of braces with their housings, "
@@ -35,13 +38,17 @@ def pipeline_register_backends(register):
                      description="simulated ATI Gamma SI-130-10 at the flange (needs robot sim_ur5)")
     register.backend("line_scanner", "sim_laser", factory=_lazy("make_line_scanner"), params=SimLaserParams,
                      description="simulated C5-2040CS23-100 laser line scanner on a ball-screw axis")
+    register.backend("plc", "sim_plc", factory=_lazy("make_sim_plc"), params=SimPlcParams,
+                     description="simulated master/slave PLC and UR registers: Modbus/TCP servers on loopback")
 
 
 @hookimpl
 def pipeline_register_commands(cli):
     from .commands import scan_command
+    from .plc.serve import add_serve_command
 
     cli.add_command(scan_command)
+    add_serve_command(cli)
 
 
 def _sim_world(context):
@@ -55,7 +62,7 @@ def pipeline_cycle_end(context):
     """Sim-only evaluation, while the world is still up: the phase II θ error against the simulator's truth,
     per assembly of the brace (``theta_true_deg`` / ``theta_error_deg`` in each record of
     ``extra.assemblies``), the last assembly's in ``extra.theta_error_deg`` / ``extra.theta_true_deg``, and
-    the metric ``theta_error_deg``: the worst of the brace (one assembly: that one's, as before)."""
+    the metric ``theta_error_deg``: the worst of the brace's assemblies."""
     world = _sim_world(context)
     if world is None:
         return

@@ -1,10 +1,11 @@
-"""Factories of the sim backends: one shared world per run (``bctx.shared('sim.world', ...)``)."""
+"""Factories of the sim backends: one shared world per run (``bctx.shared('sim.world', ...)``), and the
+simulated PLCs, whose handshakes drive that world's conveyor in line mode."""
 
 from __future__ import annotations
 
 from pipeline_core.errors import UserInputError
 
-from .params import SimLaserParams, SimUR5Params
+from .params import SimGammaParams, SimLaserParams, SimUR5Params
 from .world import SHARED_KEY, SimWorld
 
 
@@ -47,3 +48,30 @@ def make_line_scanner(params, bctx):
     from .laser import SimLaser
 
     return SimLaser(params, shared_world(bctx, "line_scanner"))
+
+
+def line_world(bctx) -> SimWorld | None:
+    """The run's world when its cell simulates one (built now if no backend has yet: the simulated robot, or no
+    robot beside a simulated sensor or scanner); None for a PLC-only cell or one with a real robot."""
+    if bctx.lookup(SHARED_KEY) is not None:
+        return bctx.lookup(SHARED_KEY)
+    sims = (SimUR5Params, SimGammaParams, SimLaserParams)
+    robot = bctx.backend_params.get("robot")
+    if not isinstance(robot, SimUR5Params | None) or not any(isinstance(p, sims) for p in bctx.backend_params.values()):
+        return None
+    return shared_world(bctx, "plc")
+
+
+def make_sim_plc(params, bctx):
+    """The simulated PLCs; in line mode (``bctx.line``) their handshakes also drive the world's conveyor
+    (:mod:`.plc.conveyor`)."""
+    from earphone_plugins.cellio.backends import require_pymodbus
+
+    require_pymodbus()
+    if bctx.line is None:
+        from .plc.cell import SimPlcLink
+
+        return SimPlcLink(params)
+    from .plc.conveyor import ConveyorSimPlcLink, SimConveyor
+
+    return ConveyorSimPlcLink(params, SimConveyor(line_world(bctx), bctx.line))

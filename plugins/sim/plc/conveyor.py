@@ -1,8 +1,8 @@
 """The simulated conveyor in line mode: the sim PLC's brace and result handshakes move the braces of the
 simulated world (docs/simulation.md, "A stream of braces").
 
-The Modbus handshakes stay real (:class:`~.simcell.SimPlcLink`); around them, with a simulated world in the
-run (``bctx.lookup("sim.world")``, looked up when needed: the world may be built after the PLC):
+The Modbus handshakes stay real (:class:`~.cell.SimPlcLink`); around them, with a simulated world in the
+run (:func:`~earphone_plugins.sim.backends.line_world`, handed over when the PLC is built):
 
 * ``report_result`` (the master PLC has the result), unless it was the line's last brace: the brace leaves and
   the dispenser refills the nests (``world.begin_exchange()``);
@@ -15,51 +15,48 @@ Without a world (a PLC-only recipe) the handshakes run alone.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
-from .simcell import SimPlcLink
+from .cell import SimPlcLink
+from .params import SimPlcParams
 
-WORLD_KEY = "sim.world"
+if TYPE_CHECKING:
+    from pipeline_core.recipe import LineBlock
+
+    from ..world import SimWorld
 
 
 class SimConveyor:
     """Brace bookkeeping of a line run: which brace comes next, when to exchange."""
 
-    def __init__(self, lookup: Callable[[str], Any], line: Any):
-        self.lookup = lookup
+    def __init__(self, world: SimWorld | None, line: LineBlock):
+        self.world = world
         self.exchange_s = float(line.exchange_s)
         self.first_brace = int(line.first_brace)
         self.braces = int(line.braces)
         self.taken = 0  # braces announced and taken so far
         self.waited_s: list[float] = []  # sim time the arm held while each brace arrived
 
-    def world(self) -> Any:
-        world = self.lookup(WORLD_KEY)
-        return world if world is not None and callable(getattr(world, "arrive", None)) else None
-
     @property
     def current_brace(self) -> int:
         return self.first_brace + max(self.taken - 1, 0)
 
     def before_wait(self) -> None:
-        world = self.world()
-        if world is not None and self.taken > 0:
-            self.waited_s.append(world.arrive(self.first_brace + self.taken, self.exchange_s))
+        if self.world is not None and self.taken > 0:
+            self.waited_s.append(self.world.arrive(self.first_brace + self.taken, self.exchange_s))
 
     def brace_taken(self) -> None:
         self.taken += 1
 
     def result_reported(self) -> None:
-        world = self.world()
-        if world is not None and self.taken < self.braces:
-            world.begin_exchange()
+        if self.world is not None and self.taken < self.braces:
+            self.world.begin_exchange()
 
 
 class ConveyorSimPlcLink(SimPlcLink):
     """The sim PLC link of a line run: its brace and result handshakes drive the :class:`SimConveyor`."""
 
-    def __init__(self, params, conveyor: SimConveyor):
+    def __init__(self, params: SimPlcParams, conveyor: SimConveyor):
         super().__init__(params)
         self.conveyor: SimConveyor | None = conveyor
 

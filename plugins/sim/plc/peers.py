@@ -1,6 +1,6 @@
-"""The simulated cell's Modbus side: master PLC, slave PLC and the UR controller's
-general-purpose registers as Modbus/TCP servers (.mbserver) (bound to 127.0.0.1 unless told otherwise),
-each running a small PLC-style program, all on one asyncio loop in a background thread.
+"""The simulated peers of the line: master PLC, slave PLC and the UR controller's general-purpose registers,
+each a Modbus/TCP server (:mod:`earphone_plugins.cellio.mbserver`) running a small PLC-style program;
+:class:`~.cell.SimCell` starts them on one asyncio loop.
 
 A program is scanned when a client writes and when one of its timers is due, like a PLC
 scan cycle that only runs when something can have changed.
@@ -9,15 +9,23 @@ scan cycle that only runs when something can have changed.
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
-from .link import ModbusPlcLink
-from .mbserver import LOOPBACK_CLIENTS, HoldingRegisterServer, client_filter
-from .params import SimBehaviour, SimPlcParams
-from .regmap import FaultCode, PeerStatus, RegisterMap, decode_poses, next_job_id
+from earphone_plugins.cellio.mbserver import HoldingRegisterServer
+from earphone_plugins.cellio.regmap import FaultCode, PeerStatus, RegisterMap, decode_poses, next_job_id
+
+from .params import SimBehaviour
+
+
+class PeerHost(Protocol):
+    """What a peer takes from the cell that starts it."""
+
+    regmap: RegisterMap
+    behaviour: SimBehaviour
+    unit_id: int
+    write_allowed: Callable[[str], bool]
 
 
 class SimPeer:
@@ -26,7 +34,7 @@ class SimPeer:
     name = "peer"
     peer_key = "master"
 
-    def __init__(self, cell: SimCell, host: str, port: int):
+    def __init__(self, cell: PeerHost, host: str, port: int):
         self.cell = cell
         self.regmap = cell.regmap
         self.b = cell.behaviour
@@ -177,7 +185,7 @@ class MasterPlc(SimPeer):
 
     name, peer_key = "master PLC", "master"
 
-    def __init__(self, cell: SimCell, host: str, port: int):
+    def __init__(self, cell: PeerHost, host: str, port: int):
         super().__init__(cell, host, port)
         self.job_id = 0
         self.phase = "wait"  # wait -> announced -> taken -> wait
@@ -217,7 +225,7 @@ class SlavePlc(SimPeer):
 
     name, peer_key = "slave PLC", "slave"
 
-    def __init__(self, cell: SimCell, host: str, port: int):
+    def __init__(self, cell: PeerHost, host: str, port: int):
         super().__init__(cell, host, port)
         self._t0 = 0.0
         self._job = 0
@@ -266,7 +274,7 @@ class RobotRegisters(SimPeer):
 
     name, peer_key = "robot Modbus server", "robot"
 
-    def __init__(self, cell: SimCell, host: str, port: int):
+    def __init__(self, cell: PeerHost, host: str, port: int):
         super().__init__(cell, host, port)
         self.received: dict[int, dict[str, list[float]]] = {}
         self._pending: tuple[int, float] | None = None
@@ -291,112 +299,3 @@ class RobotRegisters(SimPeer):
     async def clear_handshake(self) -> None:
         self._pending, self._wake = None, None
         await self._set({"pose_ack": 0})
-
-
-class SimCell:
-    """Starts the three simulated peers on one background asyncio loop; ``close()`` stops all."""
-
-    def __init__(self, regmap: RegisterMap, behaviour: SimBehaviour, host: str = "127.0.0.1",
-                 ports: dict[str, int] | None = None, unit_id: int = 1,
-                 write_clients: list[str] | tuple[str, ...] = LOOPBACK_CLIENTS):
-        self.regmap = regmap
-        self.behaviour = behaviour
-        self.host = host
-        self.unit_id = unit_id
-        self.write_clients = tuple(write_clients)
-        self.write_allowed = client_filter(self.write_clients)
-        self._ports = {"master": 0, "slave": 0, "robot": 0, **(ports or {})}
-        self.peers: dict[str, SimPeer] = {}
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread: threading.Thread | None = None
-        self._tasks: list[asyncio.Task] = []
-
-    @property
-    def ports(self) -> dict[str, int]:
-        return {k: p.port for k, p in self.peers.items()}
-
-    def start(self) -> SimCell:
-        ready = threading.Event()
-        failure: list[BaseException] = []
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-
-        async def boot():
-            for key, cls in (("master", MasterPlc), ("slave", SlavePlc), ("robot", RobotRegisters)):
-                peer = cls(self, self.host, self._ports[key])
-                await peer.start()
-                self.peers[key] = peer
-            self._tasks = [loop.create_task(p.run()) for p in self.peers.values()]
-
-        def main():
-            asyncio.set_event_loop(loop)
-            try:
-                loop.run_until_complete(boot())
-            except BaseException as exc:  # noqa: BLE001 - any start failure is reported to the starting thread
-                failure.append(exc)
-                ready.set()
-                loop.run_until_complete(self._shutdown())
-                loop.close()
-                return
-            ready.set()
-            loop.run_forever()
-            loop.run_until_complete(self._shutdown())
-            loop.close()
-
-        self._thread = threading.Thread(target=main, name="cellio-sim-cell", daemon=True)
-        self._thread.start()
-        ready.wait(10.0)
-        if failure:
-            self._thread.join(5.0)
-            exc = failure[0]
-            if isinstance(exc, (OSError, RuntimeError)):
-                raise OSError(f"simulated cell could not listen on {self.host} ports {self._ports}: {exc}") from exc
-            raise exc
-        return self
-
-    async def _shutdown(self) -> None:
-        for p in self.peers.values():
-            p.stopping = True
-            p._kick.set()
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:  # shutting down: a task's own failure no longer matters, every task must end
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
-        for p in self.peers.values():
-            with contextlib.suppress(Exception):  # close every peer even if one fails
-                await p.stop()
-
-    def call(self, coro_fn, *args, timeout: float = 5.0):
-        """Run ``coro_fn(*args)`` on the cell's loop from another thread (tests, serve)."""
-        assert self._loop is not None, "call() needs a started SimCell"
-        return asyncio.run_coroutine_threadsafe(coro_fn(*args), self._loop).result(timeout)
-
-    def close(self) -> None:
-        if self._loop is not None and self._thread is not None and self._thread.is_alive():
-            self._loop.call_soon_threadsafe(self._loop.stop)
-            self._thread.join(5.0)
-        self._loop = None
-
-
-class SimPlcLink(ModbusPlcLink):
-    """A ``ModbusPlcLink`` whose peers are a :class:`SimCell` started for it; closing it stops them."""
-
-    def __init__(self, params: SimPlcParams):
-        self.cell = SimCell(params.register_map, params.behaviour, host=params.host,
-                            ports=params.ports.model_dump(), unit_id=params.unit_id,
-                            write_clients=params.write_clients).start()
-        host = "127.0.0.1" if params.host in ("0.0.0.0", "") else params.host
-        try:
-            endpoints = {k: (host, port, params.unit_id) for k, port in self.cell.ports.items()
-                         if k != "robot" or params.robot_peer}
-            super().__init__(endpoints, params.register_map, params.timing)
-        except BaseException:
-            self.cell.close()
-            raise
-
-    def close(self) -> None:
-        try:
-            super().close()
-        finally:
-            self.cell.close()

@@ -28,12 +28,14 @@ from pipeline_core.errors import InfrastructureError
 def sim_cell(host: str, allow_remote: bool, write_clients: tuple[str, ...], port: int, unit_id: int | None,
              scan_travel_s: float | None, brace_interval_s: float | None, recipe: str | None) -> None:
     """Run the simulated master PLC, slave PLC and UR registers until Ctrl-C (see docs/hardware.md)."""
+    from earphone_plugins.cellio.mbserver import LOOPBACK_CLIENTS, client_filter
+    from earphone_plugins.cellio.params import bind_problem
+    from earphone_plugins.cellio.regmap import RegisterMap
     from pipeline_core.errors import Issue, UserInputError
 
-    from .mbserver import LOOPBACK_CLIENTS, client_filter
-    from .params import SimBehaviour, bind_problem
-    from .regmap import RegisterMap
-    from .simcell import MasterPlc, SimCell
+    from .cell import SimCell
+    from .params import SimBehaviour
+    from .peers import MasterPlc
 
     problem = bind_problem(host, allow_remote, "--allow-remote")
     if problem:
@@ -90,11 +92,12 @@ def sim_cell(host: str, allow_remote: bool, write_clients: tuple[str, ...], port
 
 def _from_recipe(path: str, behaviour):
     """(register map, behaviour, unit id) from a recipe's ``cell.plc`` block (sim_plc or modbus_plc)."""
+    from earphone_plugins.cellio.params import ModbusPlcParams
     from pipeline_core.errors import Issue, UserInputError
     from pipeline_core.plugins import get_plugins
     from pipeline_core.recipe import load_recipe
 
-    from .params import ModbusPlcParams, SimPlcParams
+    from .params import SimPlcParams
 
     loaded = load_recipe(path, get_plugins().registry, check_files=False)  # only its register map is served
     params = loaded.backend_params.get("plc")
@@ -106,12 +109,8 @@ def _from_recipe(path: str, behaviour):
                                 "no sim_plc or modbus_plc block; serve sim-cell takes its register map from it")])
 
 
-def add_serve_commands(cli) -> None:
-    """Add ``serve sim-cell`` and ``serve netft`` to the shared ``serve`` group (other plugins add their servers
-    beside it)."""
+def add_serve_command(cli) -> None:
+    """Add ``serve sim-cell`` to the shared ``serve`` group (other plugins add their servers beside it)."""
     from pipeline_core.cli import add_subcommand
 
-    from .ft_cli import serve_netft
-
     add_subcommand(cli, "serve", sim_cell, help="Run simulated devices as network servers.")
-    add_subcommand(cli, "serve", serve_netft, help="Run simulated devices as network servers.")
