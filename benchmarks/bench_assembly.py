@@ -128,9 +128,11 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, setup: Re
         sim_variant = variant.model_copy(update={"housing": variant.housing.model_copy(update={"hole_depth_mm": 0.5})})
     # the housing's true pose: a random preset, perturbed; the scanner's error is drawn below (so the
     # recipe's own fixed scanner_calibration_error is switched off)
-    rp = cfg["robot"].model_copy(update={"housing_pose": ("pose0", "pose1", "pose2")[int(rng.integers(3))],
-                                         "perturb_xy_mm": 1.0, "perturb_yaw_deg": 3.0,
-                                         "scanner_calibration_error": (0.0,) * 6})
+    rp = cfg["robot"]
+    scene = rp.scene.model_copy(update={"housing_pose": ("pose0", "pose1", "pose2")[int(rng.integers(3))],
+                                        "perturb_xy_mm": 1.0, "perturb_yaw_deg": 3.0,
+                                        "scanner_calibration_error": (0.0,) * 6})
+    rp = rp.model_copy(update={"scene": scene})
     fp = cfg["ft_sensor"]
     with contextlib.ExitStack() as stack:
         bctx = BackendContext(seed, RECIPES, sim_variant, stack, backend_params={"robot": rp, "ft_sensor": fp})

@@ -58,7 +58,7 @@ def scanner_error(seed: int) -> list[float]:
     translation (uniform within what is left of ±1 mm after the yaw's own shift at the housings) moves it."""
     from scipy.spatial.transform import Rotation
 
-    from earphone_plugins.sim.params import SimUR5Params
+    from earphone_plugins.sim.params import SimSceneParams
 
     rng = np.random.default_rng([seed, 14])
     yaw = float(rng.uniform(-2.0, 2.0))
@@ -68,7 +68,7 @@ def scanner_error(seed: int) -> list[float]:
     E = np.eye(4)  # in the base frame: believed = E @ true
     E[:3, :3] = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
     E[:3, 3] = p - E[:3, :3] @ p + [dx, dy, 0.0]
-    sp = SimUR5Params()
+    sp = SimSceneParams()
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("xyz", sp.scanner_rpy_deg, degrees=True).as_matrix()
     T[:3, 3] = sp.scanner_origin_mm
@@ -88,7 +88,7 @@ def run_line(job: tuple[int, int, int, int, list[str]]) -> dict[str, Any]:
     err = scanner_error(seed)
     overrides = [f"line.first_brace={first}", f"line.braces={braces}",
                  f"cell.robot.params.control_rate_hz={rate_hz}",
-                 f"cell.robot.params.scanner_calibration_error={err}", *extra]
+                 f"cell.robot.params.scene.scanner_calibration_error={err}", *extra]
     plugins = get_plugins()
     loaded = load_recipe(RECIPE, plugins.registry, overrides)
     with tempfile.TemporaryDirectory(prefix="bench_line.") as out:

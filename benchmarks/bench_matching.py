@@ -89,7 +89,7 @@ def synthetic_cases(n: int):
 def sim_cases(n: int, laser: dict | None = None):
     try:
         from earphone_plugins.sim.laser import SimLaser
-        from earphone_plugins.sim.params import SimLaserParams, SimUR5Params
+        from earphone_plugins.sim.params import SimLaserParams, SimSceneParams, SimUR5Params
         from earphone_plugins.sim.world import SimWorld
     except ImportError:
         return
@@ -97,8 +97,9 @@ def sim_cases(n: int, laser: dict | None = None):
 
     v = Variant()
     for seed in range(n):
-        w = SimWorld(SimUR5Params(housing_pose=("pose0", "pose1", "pose2")[seed % 3], perturb_xy_mm=2.0,
-                                  perturb_yaw_deg=20.0), v, 2000 + seed)
+        scene = SimSceneParams(housing_pose=("pose0", "pose1", "pose2")[seed % 3], perturb_xy_mm=2.0,
+                               perturb_yaw_deg=20.0)
+        w = SimWorld(SimUR5Params(scene=scene), v, 2000 + seed)
         scan = SimLaser(SimLaserParams(**(laser or {})), w).scan()
         tr = w.truth()
         yield "sim_laser", seed, scan, tr["T_base_scanner_true_mm"], {
@@ -162,19 +163,19 @@ def two_nest_cases(n: int, n_sim: int):
         return
     try:
         from earphone_plugins.sim.laser import SimLaser
-        from earphone_plugins.sim.params import SimLaserParams, SimUR5Params
+        from earphone_plugins.sim.params import SimLaserParams, SimSceneParams, SimUR5Params
         from earphone_plugins.sim.world import SimWorld
     except ImportError:
         return
     nests_B = {"left": (-16.0, 20.0), "right": (16.0, 20.0)}
     for seed in range(n_sim):
         # the randomisation: housing position up to +-1 mm, yaw up to +-2 deg, bead uniform
-        up = SimUR5Params(housing_pose=("pose0", "pose1", "pose2")[seed % 3], perturb_xy_mm=1.0,
-                          perturb_yaw_deg=2.0, horn_nests_mm=nests_B)
-        w = SimWorld(up, v, 4000 + seed)
+        scene = SimSceneParams(housing_pose=("pose0", "pose1", "pose2")[seed % 3], perturb_xy_mm=1.0,
+                               perturb_yaw_deg=2.0, horn_nests_mm=nests_B)
+        w = SimWorld(SimUR5Params(scene=scene), v, 4000 + seed)
         scan = SimLaser(SimLaserParams(), w).scan()
         tr = w.truth()
-        o = np.asarray(up.brace_origin_mm)  # brace yaw 0: {B} is base shifted
+        o = np.asarray(scene.brace_origin_mm)  # brace yaw 0: {B} is base shifted
         nests = {k: (o[0] + x, o[1] + y) for k, (x, y) in nests_B.items()}
         truth = {f"{s}_housing": tr["T_base_housing_mm"][s] for s in ("left", "right")}
         truth.update({k: h["T_base_horn_mm"] for k, h in tr["horns"].items()})

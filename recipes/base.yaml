@@ -2,7 +2,7 @@
 # Not run on its own (it has no side); see left_housing.yaml and right_housing.yaml.
 #   pipeline run recipes/left_housing.yaml
 #   pipeline run recipes/right_housing.yaml
-# The scanner's calibration error (cell.robot.params.scanner_calibration_error) is the
+# The scanner's calibration error (cell.robot.params.scene.scanner_calibration_error) is the
 # paper's "position error caused by the 3D sensor": the matched hole is off by about 0.6 mm,
 # so phase I lands on the rim and phases II-V correct it (docs/assembly.md).
 schema_version: 2
@@ -15,10 +15,11 @@ cell:
   robot:
     plugin: sim_ur5
     params:
-      housing_pose: pose0
-      perturb_xy_mm: 0.5
-      perturb_yaw_deg: 2.0
-      scanner_calibration_error: [0.6, -0.45, 0.0, 0.0, 0.0, 0.3]   # mm, mm, mm, deg, deg, deg
+      scene:
+        housing_pose: pose0
+        perturb_xy_mm: 0.5
+        perturb_yaw_deg: 2.0
+        scanner_calibration_error: [0.6, -0.45, 0.0, 0.0, 0.0, 0.3]   # mm, mm, mm, deg, deg, deg
   ft_sensor:
     plugin: sim_gamma
   line_scanner:
@@ -44,7 +45,7 @@ stages:
   # (scripts/make_models.sh --phase2, docs/assembly.md "Models"). The press-taught models of the wobble
   # are models/{left,right}_contact_gpr.npz (plugin contact_gpr).
   - {kind: regressor, plugin: gpr, name: theta, params: {model: models/right_phase2_gpr.npz}}
-  # the horn nest is a fixture on the brace: grasp it where it is (brace origin + nest_xy_mm), use the
+  # the horn nest is a fixture on the brace: grasp it where it is (brace origin + scene.nest_xy_mm), use the
   # matcher's horn only for the bead angle. Phase II from the learning: two short tilts through the θ
   # model, the wobble only when that prediction is uncertain (issue 14, docs/assembly.md)
   - {kind: phase_executor, plugin: six_phase, name: assemble,

@@ -10,8 +10,9 @@ name: brace
 cell:
   robot:
     params:
-      # the horn dispenser's two nests, in the brace frame {B} (mm): they stay when braces are exchanged
-      horn_nests_mm: {left: [-16.0, 20.0], right: [16.0, 20.0]}
+      scene:
+        # the horn dispenser's two nests, in the brace frame {B} (mm): they stay when braces are exchanged
+        horn_nests_mm: {left: [-16.0, 20.0], right: [16.0, 20.0]}
 stages:
   # the same nests in the base frame (brace origin 450, 0, 0): they name the horns; an empty housing slot
   # fails only that housing's assembly (docs/matching.md)

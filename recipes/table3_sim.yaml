@@ -2,7 +2,7 @@
 # located by the laser scan and the surface matcher, as the paper does (Section IV-B).
 #   pipeline table3 recipes/table3_sim.yaml --source cell      # teaches 4 sets, then evaluates
 #   pipeline teach recipes/table3_sim.yaml --out pose0.csv --pose 0
-# table3 --source cell sets cell.robot.params.housing_pose to pose0/pose1/pose2 per data set.
+# table3 --source cell sets cell.robot.params.scene.housing_pose to pose0/pose1/pose2 per data set.
 schema_version: 2
 name: table3_sim
 extends: table3.yaml
@@ -11,7 +11,7 @@ cell:
   robot:
     plugin: sim_ur5
     params:
-      housing_pose: pose0
+      scene: {housing_pose: pose0}
   ft_sensor:
     plugin: sim_gamma
   line_scanner:

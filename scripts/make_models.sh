@@ -28,7 +28,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 MODELS=recipes/models
 TAUGHT=$MODELS/taught
 HELDOUT=$MODELS/heldout
-CALIBRATED="cell.robot.params.scanner_calibration_error=[0,0,0,0,0,0]"
+CALIBRATED="cell.robot.params.scene.scanner_calibration_error=[0,0,0,0,0,0]"
 POSES=(0 1 2)
 RHOS_MM=(0.3 0.6 0.9)
 HELDOUT_RHOS_MM=(0.2 1.0)
@@ -85,7 +85,7 @@ phase2_models() {
 
 teach() {  # side pose rho_mm start_deg tool_yaw_deg seed out.csv [more teach options]
   "$PIPELINE" teach "recipes/$1_housing.yaml" --out "$7" --pose "$2" \
-    --set "$CALIBRATED" --set "cell.robot.params.housing_pose=pose$2" --set "seed=$6" \
+    --set "$CALIBRATED" --set "cell.robot.params.scene.housing_pose=pose$2" --set "seed=$6" \
     --teach "offset_mm=$3" --teach n_points=24 --teach spacing_deg=15 --teach "start_deg=$4" \
     --teach "tool_yaw_deg=$5" "${@:8}"
 }

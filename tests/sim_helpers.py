@@ -14,8 +14,10 @@ TOOL_DOWN_RV = [0.0, np.pi, 0.0]  # rotation pi about y: tool z along base -z
 
 
 def make_cell(seed: int = 0, variant: Variant | None = None, ft: dict | None = None, first_brace: int = 0,
-              **robot_params):
-    c = _make_cell(seed, variant, robot=robot_params, ft=ft, first_brace=first_brace)
+              scene: dict | None = None, **robot_params):
+    """World, sim_ur5 and sim_gamma; ``scene``: the world's scene params (sim_ur5's ``scene:`` block)."""
+    robot = {**robot_params, "scene": scene} if scene else robot_params
+    c = _make_cell(seed, variant, robot=robot, ft=ft, first_brace=first_brace)
     return c.world, c.robot, c.ft_sensor
 
 

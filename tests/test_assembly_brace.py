@@ -68,7 +68,7 @@ def plugins():
 def _recipe(tmp_path: Path, extra: str = "", robot: str = "") -> Path:
     from sim_helpers import make_cell
 
-    world, _, _ = make_cell(horn_nests_mm=NESTS_B)
+    world, _, _ = make_cell(scene={"horn_nests_mm": NESTS_B})
     nests = {lab.removeprefix("horn_"): [round(v, 6) for v in xyz] for lab, xyz in world.nest_base_mm().items()}
     text = f"""\
     schema_version: 2
@@ -79,7 +79,7 @@ def _recipe(tmp_path: Path, extra: str = "", robot: str = "") -> Path:
     cell:
       robot:
         plugin: sim_ur5
-        params: {{housing_pose: pose0, horn_nests_mm: {{left: [-16, 20], right: [16, 20]}}{robot}}}
+        params: {{scene: {{housing_pose: pose0, horn_nests_mm: {{left: [-16, 20], right: [16, 20]}}{robot}}}}}
       ft_sensor: {{plugin: sim_gamma}}
       line_scanner: {{plugin: sim_laser, params: {{scan_speed_mm_s: 200.0, profile_pitch_mm: 1.0}}}}
       plc: {{plugin: sim_plc}}

@@ -140,7 +140,7 @@ def test_line_summary_takt_counts_pc_time_on_the_critical_path():
     cycles = [_state(0, 0.0, [{"name": "pick", "side": "left", "start_s": 0.45, "end_s": 0.8}],
                      [rec("left", 0.5, 2.0), rec("right", 2.1, 3.6)], stages, 3.7),
               _state(1, 4.2, [], [rec("left", 4.7, 6.0), rec("right", 6.1, 7.6)], stages, 7.7)]
-    loaded = SimpleNamespace(path="recipes/line.yaml", overrides=["cell.robot.params.perturb_xy_mm=1"])
+    loaded = SimpleNamespace(path="recipes/line.yaml", overrides=["cell.robot.params.scene.perturb_xy_mm=1"])
     s = line_summary(cycles, loaded, 5, 0.5)
     assert s["assemblies"] == 4 and s["seated"] == 4
     # last seated at 7.6 s robot time + 0.15 s of matching on the critical path, from the first scan at 0 s

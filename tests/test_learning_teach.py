@@ -32,7 +32,7 @@ RECIPE = textwrap.dedent("""\
     name: teach_test
     seed: 2
     cell:
-      robot: {plugin: sim_ur5, params: {housing_pose: pose0}}
+      robot: {plugin: sim_ur5, params: {scene: {housing_pose: pose0}}}
       ft_sensor: {plugin: sim_gamma}
     guard: {plugin: wrench_guard}
     stages:

@@ -56,7 +56,7 @@ def test_a_three_brace_line_seats_six_horns(tmp_path):
 
 @pytest.mark.parametrize("on_failure", ["continue", "stop"])
 def test_a_missing_housing_fails_its_assembly_and_the_line_goes_on_or_stops(tmp_path, on_failure):
-    fault = "cell.robot.params.brace_faults=[{brace: 1, missing_housing: left}]"
+    fault = "cell.robot.params.scene.brace_faults=[{brace: 1, missing_housing: left}]"
     code, report = _run(tmp_path, ["line.braces=3", "line.exchange_s=0.2", f"line.on_failure={on_failure}", fault])
     assert code == EXIT_FAILED
     line = report["line"]

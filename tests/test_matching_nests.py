@@ -124,7 +124,7 @@ def test_two_nests_in_the_simulated_cell():
     from earphone_plugins.sim.world import SimWorld
 
     nests_B = {"left": (-16.0, 20.0), "right": (16.0, 20.0)}
-    up = SimUR5Params(perturb_xy_mm=1.0, perturb_yaw_deg=2.0, horn_nests_mm=nests_B)
+    up = SimUR5Params(scene={"perturb_xy_mm": 1.0, "perturb_yaw_deg": 2.0, "horn_nests_mm": nests_B})
     world = SimWorld(up, Variant(), 5)
     try:
         scan = SimLaser(SimLaserParams(), world).scan()

@@ -81,8 +81,9 @@ TWO_NESTS = """
     cell:
       robot:
         params:
-          horn_nests_mm: {left: [-16, 20], right: [16, 20]}
-          brace_faults: [{brace: 0, missing_housing: left}]
+          scene:
+            horn_nests_mm: {left: [-16, 20], right: [16, 20]}
+            brace_faults: [{brace: 0, missing_housing: left}]
     stages:
       - kind: matcher
         name: match

@@ -34,7 +34,7 @@ def _beads(world) -> dict:
 
 
 def test_two_horns_sit_in_their_nests_with_their_own_beads_and_each_is_graspable():
-    world, robot, _ = make_cell(seed=4, **STREAM)
+    world, robot, _ = make_cell(seed=4, scene=STREAM)
     horns = world.truth()["horns"]
     assert set(horns) == {"horn_left", "horn_right"} and "T_base_horn_mm" not in world.truth()
     for side, (x, y) in NESTS.items():
@@ -63,7 +63,7 @@ def test_the_scan_covers_both_nests_first():
     """The scanner (origin at {B} y = 36, travel towards -y) sees the top of both horns, before the housings."""
     from earphone_plugins.sim.cell import make_cell as make_full_cell
 
-    c = make_full_cell(seed=2, robot=STREAM, laser={"profile_pitch_mm": 0.5, "n_px": 1024,
+    c = make_full_cell(seed=2, robot={"scene": STREAM}, laser={"profile_pitch_mm": 0.5, "n_px": 1024,
                                                     "resolution_x_mm": 0.098, "dropout_prob": 0.0})
     scan = c.line_scanner.scan()
     T = c.world.T_base_scanner_true_mm()
@@ -73,12 +73,12 @@ def test_the_scan_covers_both_nests_first():
         xy = h["T_base_horn_mm"][:2, 3]
         on_top = (np.linalg.norm(pts[:, :2] - xy, axis=1) < 3.0) & (np.abs(pts[:, 2] - h_top) < 0.2)
         assert on_top.sum() > 50, label
-        assert c.world.p.scanner_origin_mm[1] > xy[1] > max(T_h[1, 3] for T_h in
+        assert c.world.scene.scanner_origin_mm[1] > xy[1] > max(T_h[1, 3] for T_h in
                                                           c.world.truth()["T_base_housing_mm"].values())
 
 
 def test_arrive_lays_out_brace_k_as_a_world_started_at_k():
-    world, robot, _ = make_cell(seed=7, **STREAM)
+    world, robot, _ = make_cell(seed=7, scene=STREAM)
     first = _housings(world), _beads(world)
     world.begin_exchange()
     assert world.truth()["exchanging"] and world.truth()["T_base_housing_mm"] == {}
@@ -88,11 +88,11 @@ def test_arrive_lays_out_brace_k_as_a_world_started_at_k():
     world.begin_exchange()
     world.arrive(2, 0.2)
     assert world.brace_index == 2
-    replay, _, _ = make_cell(seed=7, first_brace=2, **STREAM)
+    replay, _, _ = make_cell(seed=7, first_brace=2, scene=STREAM)
     for side, T in _housings(world).items():
         np.testing.assert_allclose(T, _housings(replay)[side], atol=1e-9)
     assert _beads(world) == _beads(replay)
-    again, _, _ = make_cell(seed=7, first_brace=1, **STREAM)
+    again, _, _ = make_cell(seed=7, first_brace=1, scene=STREAM)
     assert _beads(again) == beads_1
     # every brace is its own draw
     assert not np.allclose(first[0]["left"], _housings(world)["left"])
@@ -103,7 +103,7 @@ def test_arrive_lays_out_brace_k_as_a_world_started_at_k():
 
 
 def test_the_collision_boxes_move_with_the_housing_and_the_horn_goes_into_the_new_hole():
-    world, robot, ft = make_cell(seed=5, ft=QUIET_FT, perturb_xy_mm=3.0, perturb_yaw_deg=10.0)
+    world, robot, ft = make_cell(seed=5, ft=QUIET_FT, scene={"perturb_xy_mm": 3.0, "perturb_yaw_deg": 10.0})
     before = world.truth()["T_base_housing_mm"]["left"][:3, 3].copy()
     world.begin_exchange()
     world.arrive(1, 0.0)
@@ -122,7 +122,7 @@ def test_the_collision_boxes_move_with_the_housing_and_the_horn_goes_into_the_ne
 
 
 def test_the_exchange_refills_the_nests_with_new_horns_at_rest():
-    world, robot, _ = make_cell(seed=3, **STREAM)
+    world, robot, _ = make_cell(seed=3, scene=STREAM)
     _pick(world, robot, "horn_left")
     beads = _beads(world)
     world.begin_exchange()  # a horn still held is dropped and replaced
@@ -164,7 +164,7 @@ def test_sim_time_passes_by_exchange_s_minus_what_the_robot_used():
 
 
 def test_a_missing_housing_is_absent_from_scene_truth_and_physics():
-    world, robot, _ = make_cell(seed=2, ft=QUIET_FT, brace_faults=[{"brace": 1, "missing_housing": "left"}])
+    world, robot, _ = make_cell(seed=2, ft=QUIET_FT, scene={"brace_faults": [{"brace": 1, "missing_housing": "left"}]})
     where = world.truth()["T_base_housing_mm"]["left"][:3, 3] / 1000.0
     world.begin_exchange()
     world.arrive(1, 0.0)
@@ -193,7 +193,7 @@ def test_a_missing_housing_is_absent_from_scene_truth_and_physics():
 
 def test_a_blocked_hole_of_one_brace_gets_its_plug_only_then():
     v_depth = 3.0
-    world, _, _ = make_cell(seed=2, brace_faults=[{"brace": 1, "hole_blocked": {"right": 1.0}}])
+    world, _, _ = make_cell(seed=2, scene={"brace_faults": [{"brace": 1, "hole_blocked": {"right": 1.0}}]})
     mj, m, d = world._mj, world.model, world.data
     b = mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, "jam_right")
     g = m.body_geomadr[b]
@@ -225,9 +225,9 @@ def test_a_blocked_hole_of_one_brace_gets_its_plug_only_then():
 ])
 def test_bad_stream_params_say_what_is_expected(params, message):
     with pytest.raises(ValidationError, match=message):
-        SimUR5Params(**params)
+        SimUR5Params(scene=params)
 
 
 def test_overlapping_nests_are_refused_by_name():
     with pytest.raises(UserInputError, match=r"horn_nests_mm: the nests .* overlap"):
-        make_cell(horn_nests_mm={"left": (-4.0, 20.0), "right": (4.0, 20.0)})
+        make_cell(scene={"horn_nests_mm": {"left": (-4.0, 20.0), "right": (4.0, 20.0)}})

@@ -91,7 +91,7 @@ def test_gripper_closes_on_nothing_away_from_the_horn_and_releases():
 
 
 def _contact_trace(seed):
-    world, robot, ft = make_cell(seed=seed, perturb_xy_mm=1.0, perturb_yaw_deg=10.0)
+    world, robot, ft = make_cell(seed=seed, scene={"perturb_xy_mm": 1.0, "perturb_yaw_deg": 10.0})
     pick_horn(world, robot)
     over_housing(world, robot, "left")
     ft.bias()

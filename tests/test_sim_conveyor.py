@@ -28,7 +28,7 @@ def _bctx(stack, line, world=None) -> BackendContext:
 
 
 def test_each_brace_after_the_first_arrives_after_the_exchange_and_the_last_stays():
-    world, _, _ = make_cell(seed=3, first_brace=5, perturb_xy_mm=0.5)
+    world, _, _ = make_cell(seed=3, first_brace=5, scene={"perturb_xy_mm": 0.5})
     with contextlib.ExitStack() as stack:
         link = make_sim_plc(PLC, _bctx(stack, LineBlock(braces=3, exchange_s=0.4, first_brace=5), world))
         stack.callback(link.close)
@@ -46,7 +46,7 @@ def test_each_brace_after_the_first_arrives_after_the_exchange_and_the_last_stay
             assert world.truth()["exchanging"] == (k < 7)  # the last brace does not leave: the line is done
         assert len(set(jobs)) == 3
         assert [r["job_id"] for r in link.cell.peers["master"].results] == jobs  # the handshakes were real
-        replay, _, _ = make_cell(seed=3, first_brace=7, perturb_xy_mm=0.5)
+        replay, _, _ = make_cell(seed=3, first_brace=7, scene={"perturb_xy_mm": 0.5})
         for side, T in world.truth()["T_base_housing_mm"].items():
             np.testing.assert_allclose(T, replay.truth()["T_base_housing_mm"][side], atol=1e-9)
 
@@ -73,7 +73,8 @@ def test_a_line_run_exchanges_braces_and_a_missing_housing_fails_only_its_brace(
     plugins = load_plugins()
     recipe = Path(__file__).resolve().parents[1] / "recipes" / "left_housing.yaml"
     loaded = load_recipe(recipe, plugins.registry, [
-        "line.braces=3", "line.exchange_s=0.5", "cell.robot.params.brace_faults=[{brace: 1, missing_housing: left}]"])
+        "line.braces=3", "line.exchange_s=0.5",
+        "cell.robot.params.scene.brace_faults=[{brace: 1, missing_housing: left}]"])
     code, report = Engine(loaded, plugins, tmp_path / "out").run()
     assert code == 1
     cycles = report["cycles"]

@@ -11,7 +11,7 @@ from sim_helpers import QUIET_FT, TOOL_DOWN_RV, make_cell, pick_horn, push_down
 
 
 def _edge_penetrations_mm(side: str, **robot_params) -> np.ndarray:
-    world, robot, ft = make_cell(ft=QUIET_FT, housing_pose="pose2", **robot_params)  # pitched -4°, yaw -30°
+    world, robot, ft = make_cell(ft=QUIET_FT, scene={"housing_pose": "pose2"}, **robot_params)  # pitched -4°, yaw -30°
     pick_horn(world, robot)
     c = world.truth()["T_base_housing_mm"][side][:3, 3] / 1000.0
     out = []

@@ -42,7 +42,7 @@ def test_pose_conversions_round_trip_near_pi():
 
 def test_analytic_fk_matches_the_mujoco_chain():
     # random joint moves sweep the whole workspace: the scanner (a collision body) is mounted out of reach
-    world, robot, _ = make_cell(scanner_origin_mm=(0.0, 0.0, 3000.0))
+    world, robot, _ = make_cell(scene={"scanner_origin_mm": (0.0, 0.0, 3000.0)})
     rng = np.random.default_rng(3)
     for _ in range(5):
         q = rng.uniform(-2.5, 2.5, 6)

@@ -90,7 +90,7 @@ def test_profile_geometry_follows_table_I():
 
 def test_brace_scan_sees_the_housings_with_the_calibration_error_and_takes_robot_time():
     err = (0.3, -0.2, 0.1, 0.0, 0.0, 0.2)
-    world, _, _ = make_cell(scanner_calibration_error=err)
+    world, _, _ = make_cell(scene={"scanner_calibration_error": err})
     t0 = world.time_s
     lp = SimLaserParams()
     scan = SimLaser(lp, world).scan()

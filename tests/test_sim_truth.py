@@ -38,7 +38,8 @@ def test_each_assembly_of_a_brace_gets_its_truth_even_after_the_brace_left():
 
     from earphone_plugins.sim.truth import brace_theta_truth
 
-    world, _, _ = make_cell(seed=1, perturb_xy_mm=0.5, brace_faults=[{"brace": 1, "missing_housing": "right"}])
+    world, _, _ = make_cell(seed=1, scene={"perturb_xy_mm": 0.5,
+                                           "brace_faults": [{"brace": 1, "missing_housing": "right"}]})
     H = world.housings_mm(0)
     records = []
     for side, off in (("left", 3.0), ("right", -5.0)):

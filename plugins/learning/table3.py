@@ -63,7 +63,7 @@ def recipe_methods(loaded) -> list[tuple[str, str]]:
 def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
                   horn_pose: str | None = None, overrides: list[str] | None = None) -> Table3Data:
     """Teach the four datasets on the recipe's cell, one fresh cell per pose (the robot backend
-    must take ``housing_pose: pose0|pose1|pose2``, as ``sim_ur5`` does)."""
+    must take ``scene.housing_pose: pose0|pose1|pose2``, as ``sim_ur5`` does)."""
     import contextlib
 
     from pipeline_core.plugins import get_plugins
@@ -82,7 +82,7 @@ def cell_datasets(loaded, out_dir: Path, console=None, seed: int | None = None,
         spec = DEFAULT_POSES[pose]
         tp = TeachParams(n_points=n, spacing_deg=spacing, seed=_seed(base, k), non_point_prob=spec.p_line,
                          interference_prob=spec.p_interference)
-        sets_ = [*(overrides or []), f"cell.robot.params.housing_pose=pose{pose}"]
+        sets_ = [*(overrides or []), f"cell.robot.params.scene.housing_pose=pose{pose}"]
         sets_ += [f"seed={seed}"] if seed is not None else []
         posed = load_recipe(loaded.path, get_plugins().registry, sets_, check_files=False)
         with contextlib.ExitStack() as stack:

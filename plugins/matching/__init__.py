@@ -1,4 +1,4 @@
-"""Surface-based 3D matching (issue 4): housing poses, horn dispensing, scanner calibration.
+"""Surface-based 3D matching: housing poses, horn dispensing, scanner calibration.
 
 Hooks only; Open3D, SciPy and the implementation load when a stage or command is used.
 """

@@ -18,8 +18,8 @@ if TYPE_CHECKING:
     from .brace import InstanceMatch
 
 HOUSINGS = ("left_housing", "right_housing")
-ONE_NEST = ("horn",)  # one horn nest: today's cell
-TWO_NESTS = ("horn_left", "horn_right")  # the line's dispenser: one nest per housing (issue 14)
+ONE_NEST = ("horn",)  # one horn nest: the single-housing cell
+TWO_NESTS = ("horn_left", "horn_right")  # the line's dispenser: one nest per housing
 LABELS = (*HOUSINGS, *ONE_NEST, *TWO_NESTS)
 HORN_POINTS = 4000  # points of the horn instance for the bead search
 NestXY = tuple[float, float]

@@ -2,8 +2,8 @@
 
 * Per-brace draws: everything random about brace K (its housings' perturbation, the bead angles of the
   horns the dispenser presents for it) comes from one generator keyed by (seed, K), so brace K is the
-  same whether the line started at brace 0 or at K (a replay). Brace 0 uses the world's original stream:
-  a one-brace run lays out exactly as before the stream existed.
+  same whether the line started at brace 0 or at K (a replay). Brace 0 uses the world's original stream
+  (``stream_rng(seed, "sim.world")``), so a run without a line lays out brace 0.
 * :class:`BraceStream` moves things without rebuilding the MuJoCo model: the housings (and the plugs of
   blocked holes) are mocap bodies, parked far below the cell while no brace is there or a housing is
   missing (their collision geoms switched off); the horns are free bodies put back into their nests,
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import Side, SimUR5Params
+from .params import Side, SimSceneParams
 
 SIDES: tuple[Side, ...] = ("left", "right")
 NEST_WALL_MM = 2.0
@@ -53,19 +53,19 @@ def brace_rng(seed: int, brace: int) -> np.random.Generator:
     return np.random.default_rng([seed, _digest("sim.brace"), int(brace)])
 
 
-def horn_labels(p: SimUR5Params) -> tuple[str, ...]:
+def horn_labels(p: SimSceneParams) -> tuple[str, ...]:
     """The horns' names (MuJoCo bodies, scan meshes, truth keys; the matcher's labels)."""
     return ("horn",) if p.horn_nests_mm is None else ("horn_left", "horn_right")
 
 
-def nests_xy_mm(p: SimUR5Params) -> dict[str, tuple[float, float]]:
+def nests_xy_mm(p: SimSceneParams) -> dict[str, tuple[float, float]]:
     """Horn label -> its nest's centre in {B} (mm)."""
     if p.horn_nests_mm is None:
         return {"horn": p.nest_xy_mm}
     return {f"horn_{s}": p.horn_nests_mm[s] for s in SIDES}
 
 
-def nest_wall_boxes(p: SimUR5Params, variant) -> list[tuple[str, np.ndarray, tuple[float, float, float], float]]:
+def nest_wall_boxes(p: SimSceneParams, variant) -> list[tuple[str, np.ndarray, tuple[float, float, float], float]]:
     """The nests' walls in {B}: (geom name, centre mm, half sizes mm, yaw rad) per box. One nest keeps
     the names ``nest_wall0..3``; two nests are ``nest_left_wall0..3`` and ``nest_right_wall0..3``."""
     half_in = variant.horn.diameter_mm / 2 + NEST_GAP_MM
@@ -80,14 +80,14 @@ def nest_wall_boxes(p: SimUR5Params, variant) -> list[tuple[str, np.ndarray, tup
     return out
 
 
-def check_nests(p: SimUR5Params, variant) -> str | None:
+def check_nests(p: SimSceneParams, variant) -> str | None:
     """A message if the two nests overlap each other (their walls), else None."""
     if p.horn_nests_mm is None:
         return None
     (lx, ly), (rx, ry) = p.horn_nests_mm["left"], p.horn_nests_mm["right"]
     outer = 2 * (variant.horn.diameter_mm / 2 + NEST_GAP_MM + NEST_WALL_MM)
     if abs(lx - rx) < outer and abs(ly - ry) < outer:
-        return (f"cell.robot.params.horn_nests_mm: the nests at {[lx, ly]} and {[rx, ry]} mm overlap; each is "
+        return (f"cell.robot.params.scene.horn_nests_mm: the nests at {[lx, ly]} and {[rx, ry]} mm overlap; each is "
                 f"{outer:.1f} mm wide with its walls (horn diameter {variant.horn.diameter_mm} mm): set them "
                 f"at least {outer:.1f} mm apart in x or y")
     return None
@@ -120,7 +120,7 @@ class BraceDraws:
     horn_bead_deg: dict[str, float]  # horn label -> bead angle about {N} z from {N} x
 
 
-def draw_brace(p: SimUR5Params, variant, seed: int, brace: int) -> BraceDraws:
+def draw_brace(p: SimSceneParams, variant, seed: int, brace: int) -> BraceDraws:
     """Brace ``brace``'s layout. Draw order (fixed): left housing, right housing, then the horns; a missing
     housing still draws, so a fault changes nothing else of the brace."""
     rng = brace_rng(seed, brace)
@@ -151,7 +151,7 @@ def draw_brace(p: SimUR5Params, variant, seed: int, brace: int) -> BraceDraws:
     return BraceDraws(brace, T_housing, jam, beads)
 
 
-def jam_sides(p: SimUR5Params) -> dict[Side, float]:
+def jam_sides(p: SimSceneParams) -> dict[Side, float]:
     """Sides whose hole is blocked in some brace -> the shallowest blocked depth (mm): those sides get a plug
     body (parked while not blocked) that reaches from that depth to the hole's floor."""
     wanted: dict[Side, float] = {}
@@ -191,7 +191,7 @@ class BraceStream:
     def __init__(self, world, first_brace: int, draws: BraceDraws):
         mj, m = world._mj, world.model
         self.w = world
-        self.p = world.p
+        self.p = world.scene
 
         def body(name: str) -> int:
             return mj.mj_name2id(m, mj.mjtObj.mjOBJ_BODY, name)

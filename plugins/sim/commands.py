@@ -71,8 +71,9 @@ def scan_command(recipe: str, out_path: str, seed: int | None, overrides: tuple[
                    "robot time")
         if render_path:
             from .render import render_png
+            from .world import SHARED_KEY
 
-            world = bctx._shared.get("sim.world")
+            world = bctx.lookup(SHARED_KEY)
             msg = render_png(world, Path(render_path)) if world is not None else "render skipped: no simulated cell"
             click.echo(msg, err=msg.startswith("render skipped"))
     sys.stdout.flush()

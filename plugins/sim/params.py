@@ -60,27 +60,12 @@ class BraceFault(StrictModel):
         return self
 
 
-class SimUR5Params(StrictModel):
-    """The simulated robot AND the simulated world it lives in (brace, housings, nest, scanner mount)."""
+class SimSceneParams(StrictModel):
+    """The world around the arm: the brace, its housings and their faults, the horn nest(s), the scanner mount.
 
-    # --- world / physics
-    timestep_s: float = Field(0.002, gt=0, le=0.005, description="MuJoCo timestep; must divide the control period "
-                              "(2 ms: one step per period at 500 Hz, four at 125 Hz)")
-    control_rate_hz: Literal[125, 500] = Field(
-        500, description="robot control rate as the controller runs it: 500 (e-Series) or 125 (CB3, the paper's UR5)")
-    friction: Vec3 = Field((0.3, 0.005, 0.0001), description="sliding, torsional, rolling friction of the parts")
-    contact_solref: tuple[float, float] = Field(
-        (0.004, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
-    contact_solimp: tuple[float, float, float, float, float] = Field(
-        (0.999, 0.9995, 0.001, 0.5, 2.0),
-        description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
-    multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
-    ccd_tolerance_m: float = Field(
-        1e-9, gt=0, le=1e-6, description="MuJoCo ccd_tolerance (m) of the convex collider; must be far below the "
-        "micrometre penetrations of these mm-sized parts (MuJoCo's 1e-6 default gives spurious 0.5 mm contacts "
-        "on the hole's edge: force pops)")
-    hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
-    # --- brace, housings, horn nest
+    ``cell.robot.params.scene`` of ``sim_ur5``; the world (``world.py``) is laid out from it."""
+
+    # --- brace, housings, horn nest(s)
     brace_origin_mm: Vec3 = Field(
         (450.0, 0.0, 0.0), description="brace frame {B} origin (top face centre) in base (mm)")
     brace_yaw_deg: float = Field(0.0, description="yaw of {B} about base z (deg)")
@@ -119,6 +104,55 @@ class SimUR5Params(StrictModel):
     scanner_calibration_error: Pose6 = Field(
         (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         description="error of the believed T_base_scanner: dx, dy, dz (mm), rx, ry, rz (deg) in {C}")
+
+    @field_validator("horn_nests_mm")
+    @classmethod
+    def _nests(cls, v):
+        if v is not None and set(v) != {"left", "right"}:
+            raise ValueError(f"expected both nests, {{left: [x, y], right: [x, y]}} (mm in {{B}}), got {sorted(v)}")
+        return v
+
+    @field_validator("brace_faults")
+    @classmethod
+    def _one_entry_per_brace(cls, v):
+        seen: set[int] = set()
+        for i, f in enumerate(v):
+            if f.brace in seen:
+                raise ValueError(f"brace_faults[{i}]: brace {f.brace} is listed twice; give its faults in one entry")
+            seen.add(f.brace)
+        return v
+
+    def faults_of(self, brace: int) -> BraceFault | None:
+        """The fault entry of brace ``brace``, or None."""
+        return next((f for f in self.brace_faults if f.brace == brace), None)
+
+
+#: the scene's keys, for the message that points a key given beside the robot's to its place under ``scene:``
+SCENE_KEYS = frozenset(SimSceneParams.model_fields)
+
+
+class SimUR5Params(StrictModel):
+    """The simulated robot, the physics of the world it lives in, and that world's scene (``scene:``)."""
+
+    # --- world / physics
+    timestep_s: float = Field(0.002, gt=0, le=0.005, description="MuJoCo timestep; must divide the control period "
+                              "(2 ms: one step per period at 500 Hz, four at 125 Hz)")
+    control_rate_hz: Literal[125, 500] = Field(
+        500, description="robot control rate as the controller runs it: 500 (e-Series) or 125 (CB3, the paper's UR5)")
+    friction: Vec3 = Field((0.3, 0.005, 0.0001), description="sliding, torsional, rolling friction of the parts")
+    contact_solref: tuple[float, float] = Field(
+        (0.004, 1.0), description="contact timeconst (s, >= 2*timestep) and damping ratio of part contacts")
+    contact_solimp: tuple[float, float, float, float, float] = Field(
+        (0.999, 0.9995, 0.001, 0.5, 2.0),
+        description="MuJoCo solimp of part contacts (dmin, dmax, width m, mid, power)")
+    multiccd: bool = Field(True, description="MuJoCo multiccd flag (several contacts per convex pair)")
+    ccd_tolerance_m: float = Field(
+        1e-9, gt=0, le=1e-6, description="MuJoCo ccd_tolerance (m) of the convex collider; must be far below the "
+        "micrometre penetrations of these mm-sized parts (MuJoCo's 1e-6 default gives spurious 0.5 mm contacts "
+        "on the hole's edge: force pops)")
+    hole_segments: int = Field(16, ge=8, le=96, description="boxes in the ring that forms each housing's hole")
+    scene: SimSceneParams = Field(default_factory=SimSceneParams, description="the brace, housings, horn "
+                                  "nest(s), faults and the scanner's mounting (SimSceneParams)")
     render_report_png: bool = Field(
         False, description="render the cell at the end of `pipeline run` to OUT/cell.png (offscreen GL; else a notice)")
     # --- arm
@@ -148,6 +182,15 @@ class SimUR5Params(StrictModel):
     contact_timeout_s: float = Field(10.0, gt=0, description="moveUntilContact gives up (returns False) after this")
     protective_stop_force_n: float = Field(150.0, gt=0, description="controller-side protective stop on |F| at the TCP")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _scene_keys_beside(cls, data):
+        misplaced = sorted(SCENE_KEYS & set(data)) if isinstance(data, dict) else []
+        if misplaced:
+            raise ValueError(f"{', '.join(misplaced)}: the world's scene is configured under `scene:` "
+                             f"(cell.robot.params.scene.{misplaced[0]}; docs/simulation.md)")
+        return data
+
     @field_validator("q_home_rad", "joint_kp", "joint_kv", "joint_armature", "joint_torque_limit_nm")
     @classmethod
     def _six(cls, v):
@@ -161,27 +204,6 @@ class SimUR5Params(StrictModel):
         if len(v) != 6 or any(lo >= hi for lo, hi in v):
             raise ValueError("expected 6 [lower, upper] pairs with lower < upper (rad)")
         return v
-
-    @field_validator("horn_nests_mm")
-    @classmethod
-    def _nests(cls, v):
-        if v is not None and set(v) != {"left", "right"}:
-            raise ValueError(f"expected both nests, {{left: [x, y], right: [x, y]}} (mm in {{B}}), got {sorted(v)}")
-        return v
-
-    @field_validator("brace_faults")
-    @classmethod
-    def _one_entry_per_brace(cls, v):
-        seen: set[int] = set()
-        for i, f in enumerate(v):
-            if f.brace in seen:
-                raise ValueError(f"brace_faults[{i}]: brace {f.brace} is listed twice; give its faults in one entry")
-            seen.add(f.brace)
-        return v
-
-    def faults_of(self, brace: int) -> BraceFault | None:
-        """The fault entry of brace ``brace``, or None."""
-        return next((f for f in self.brace_faults if f.brace == brace), None)
 
     @property
     def control_period_s(self) -> float:

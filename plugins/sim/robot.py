@@ -19,6 +19,7 @@ from pipeline_core.interfaces import RobotBackend
 from . import kinematics as kin
 from .params import SimUR5Params
 from .scene import MM
+from .trajectory import check_motion, check_pose, trapezoid
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
@@ -60,18 +61,6 @@ class SimUR5(RobotBackend):
     def _fk(self, q) -> np.ndarray:
         return kin.fk_flange(q) @ self._T_flange_tcp
 
-    @staticmethod
-    def _check_pose(pose, what: str) -> np.ndarray:
-        v = np.asarray(pose, dtype=float)
-        if v.shape != (6,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"{what} needs a pose of 6 finite values [x, y, z, rx, ry, rz], got {pose!r}")
-        return v
-
-    @staticmethod
-    def _check_motion(speed: float, acceleration: float, what: str) -> None:
-        if not (math.isfinite(speed) and speed > 0 and math.isfinite(acceleration) and acceleration > 0):
-            raise ValueError(f"{what} needs speed and acceleration > 0, got {speed!r}, {acceleration!r}")
-
     def _ik(self, T_base_tcp: np.ndarray, q_near) -> np.ndarray:
         T06 = T_base_tcp @ self._T_tcp_flange
         q, branch = kin.ik_near(T06, q_near, self._limits, self._branch)
@@ -86,20 +75,23 @@ class SimUR5(RobotBackend):
         near = self.world.q() if qnear is None else np.asarray(qnear, float)
         if near.shape != (6,) or not np.all(np.isfinite(near)):
             raise ValueError(f"getInverseKinematics needs 6 finite joints in qnear, got {qnear!r}")
-        return self._ik(tf.pose_to_T(self._check_pose(pose, "getInverseKinematics")), near).tolist()
+        return self._ik(tf.pose_to_T(check_pose(pose, "getInverseKinematics")), near).tolist()
 
     def getForwardKinematics(self, q: list[float]) -> list[float]:
         return tf.T_to_pose(self._fk(np.asarray(q, float)))
 
     # ------------------------------------------------------------------ stepping
+    def _external_force_base(self) -> np.ndarray:
+        """The force on the tool in base axes minus the payload's weight (gripper, and the horn when held)."""
+        w = self.world
+        mass = self.payload_kg + (w.variant.horn.mass_g * 1e-3 if w.grasped else 0.0)
+        return w.ft_site_R() @ w.wrench_sensor_frame()[:3] - mass * GRAVITY
+
     def _external_force_n(self) -> float:
         """|F| at the tool minus the payload's weight (what the controller's stop watches)."""
-        w = self.world
-        if w.data.ncon == 0:
+        if self.world.data.ncon == 0:
             return 0.0  # nothing touches anything: only gravity and inertia load the tool
-        F_base = w.ft_site_R() @ w.wrench_sensor_frame()[:3]
-        mass = self.payload_kg + (self.world.variant.horn.mass_g * 1e-3 if w.grasped else 0.0)
-        F_base[2] -= mass * GRAVITY[2]
+        F_base = self._external_force_base()
         return float(np.sqrt(F_base @ F_base))
 
     def _period(self, q_des, qd_des) -> bool:
@@ -128,35 +120,6 @@ class SimUR5(RobotBackend):
         self.world.brake()
         self._q_cmd = self.world.q()
 
-    @staticmethod
-    def _trapezoid(dist: float, vmax: float, amax: float):
-        """Duration and s(t) in [0, 1] for a rest-to-rest move of length ``dist``."""
-        if dist < 1e-12:
-            return 0.0, lambda t: 1.0
-        vmax, amax = max(vmax, 1e-9), max(amax, 1e-9)
-        ta = vmax / amax
-        if amax * ta * ta >= dist:  # triangle
-            ta = math.sqrt(dist / amax)
-            vmax = amax * ta
-        tc = (dist - amax * ta * ta) / vmax
-        T = 2 * ta + tc
-
-        def s(t: float) -> float:
-            if t <= 0:
-                return 0.0
-            if t < ta:
-                x = 0.5 * amax * t * t
-            elif t < ta + tc:
-                x = 0.5 * amax * ta * ta + vmax * (t - ta)
-            elif t < T:
-                r = T - t
-                x = dist - 0.5 * amax * r * r
-            else:
-                x = dist
-            return x / dist
-
-        return T, s
-
     def _settle(self, q_goal) -> None:
         for _ in range(int(0.2 / self.control_period_s)):
             if np.max(np.abs(self.world.q() - q_goal)) < 1e-6 or not self._period(q_goal, np.zeros(6)):
@@ -167,7 +130,7 @@ class SimUR5(RobotBackend):
         q_goal = np.asarray(q, dtype=float)
         if q_goal.shape != (6,) or not np.all(np.isfinite(q_goal)):
             raise ValueError(f"moveJ needs 6 finite joint values, got {q!r}")
-        self._check_motion(speed, acceleration, "moveJ")
+        check_motion(speed, acceleration, "moveJ")
         bad = [i for i in range(6) if not self._limits[i, 0] <= q_goal[i] <= self._limits[i, 1]]
         if bad:
             raise ValueError(f"moveJ target violates the limits of joint(s) {[i + 1 for i in bad]}: {q_goal.tolist()}")
@@ -177,7 +140,7 @@ class SimUR5(RobotBackend):
         q0 = self._q_cmd.copy()
         dq = q_goal - q0
         dist = float(np.max(np.abs(dq)))
-        T, s = self._trapezoid(dist, min(speed, self.p.max_joint_speed_rad_s), acceleration)
+        T, s = trapezoid(dist, min(speed, self.p.max_joint_speed_rad_s), acceleration)
         dt = self.control_period_s
         n = int(math.ceil(T / dt))
         prev = q0
@@ -190,15 +153,15 @@ class SimUR5(RobotBackend):
         return not self._stopped
 
     def moveL(self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2) -> bool:
-        T_goal = tf.pose_to_T(self._check_pose(pose, "moveL"))
-        self._check_motion(speed, acceleration, "moveL")
+        T_goal = tf.pose_to_T(check_pose(pose, "moveL"))
+        check_motion(speed, acceleration, "moveL")
         T0 = self._fk(self._q_cmd)
         dp = T_goal[:3, 3] - T0[:3, 3]
         rv = tf.rotvec_between(T0[:3, :3], T_goal[:3, :3])
         lin, ang = float(np.linalg.norm(dp)), float(np.linalg.norm(rv))
         # ur_rtde: `speed` is m/s for translation and, for rotation, rad/s
-        Tl, sl = self._trapezoid(lin, speed, acceleration)
-        Ta, sa = self._trapezoid(ang, speed, acceleration)
+        Tl, sl = trapezoid(lin, speed, acceleration)
+        Ta, sa = trapezoid(ang, speed, acceleration)
         s = sl if Tl >= Ta else sa
         dur = max(Tl, Ta)
         dt = self.control_period_s
@@ -283,7 +246,7 @@ class SimUR5(RobotBackend):
         self._period(q, self._qd)
 
     def servoL(self, pose, speed, acceleration, time, lookahead_time, gain) -> bool:
-        T = tf.pose_to_T(self._check_pose(pose, "servoL"))
+        T = tf.pose_to_T(check_pose(pose, "servoL"))
         if self._stopped:
             return False
         near = self._servo_q if self._mode == "servo" else self._q_cmd
@@ -357,10 +320,7 @@ class SimUR5(RobotBackend):
         while not self._stopped and self.world.time_s - t0 < self.p.contact_timeout_s:
             pose = self.getActualTCPPose()
             self.waitPeriod(self.initPeriod())
-            f = self.world.T_base_ftsite()[:3, :3] @ self.world.wrench_sensor_frame()[:3]
-            mass = self.payload_kg + (self.world.variant.horn.mass_g * 1e-3 if self.world.grasped else 0.0)
-            f_ext = f - mass * GRAVITY
-            along = -float(f_ext @ dvec)  # the obstacle pushes back against the motion
+            along = -float(self._external_force_base() @ dvec)  # the obstacle pushes back against the motion
             if along <= 0.3 * self.p.contact_detect_force_n:
                 start_pose = None  # transients while the speed ramps are not contact
             elif start_pose is None:

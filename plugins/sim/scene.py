@@ -15,7 +15,7 @@ from earphone_plugins.parts import horn_mesh, housing_collision_boxes, housing_m
 
 from .brace_stream import NEST_GAP_MM, NEST_WALL_MM, SIDES, jam_half_height_mm, jam_sides, nest_wall_boxes, rpy_to_R
 from .kinematics import UR5_DH_A, UR5_DH_ALPHA, UR5_DH_D
-from .params import Side, SimUR5Params
+from .params import Side, SimSceneParams, SimUR5Params
 from .scanner_axis import ARM_CONAFFINITY, ARM_CONTYPE, HeadGeometry, add_scanner_bodies
 
 MM = 1e-3
@@ -101,7 +101,7 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout,
     # --- UR5 from DH: body i sits in frame i-1, turns about its z, child at (a_i, 0, d_i) rotated alpha_i
     ET.SubElement(world, "geom", name="pedestal", type="cylinder", size="0.07 0.2", pos="0 0 -0.2",
                   rgba="0.35 0.35 0.4 1")
-    bo = np.array(p.brace_origin_mm) * MM
+    bo = np.array(p.scene.brace_origin_mm) * MM
     ET.SubElement(world, "geom", name="conveyor", type="box", size=_f([0.08, 0.4, (bo[2] + 0.4 - 0.01) / 2]),
                   pos=_f([bo[0], bo[1], (bo[2] - 0.01 - 0.4) / 2]), rgba="0.25 0.27 0.3 1")
     parent = ET.SubElement(world, "body", name="ur5_base")
@@ -147,7 +147,7 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout,
     _add_brace_and_parts(world, asset, p, variant, layout)
 
     # --- the scanner's head, carriage and axis: obstacles of the arm (the scan is ray cast in laser.py)
-    _scanner_obstacles(world, p, scanner)
+    _scanner_obstacles(world, p.scene, scanner)
 
     # --- grasp weld (off until the gripper closes), servos, wrist F/T sensor
     equality = ET.SubElement(root, "equality")
@@ -166,7 +166,7 @@ def build_mjcf(p: SimUR5Params, variant, layout: SceneLayout,
     return ET.tostring(root, encoding="unicode")
 
 
-def _scanner_obstacles(world: ET.Element, p: SimUR5Params, scanner) -> None:
+def _scanner_obstacles(world: ET.Element, p: SimSceneParams, scanner) -> None:
     """The scanner head and carriage (a mocap body at travel 0) and the axis beam, as collision bodies."""
     if scanner is None:
         from .params import SimLaserParams
@@ -185,13 +185,14 @@ def _add_brace_and_parts(world: ET.Element, asset: ET.Element, p: SimUR5Params, 
                          layout: SceneLayout) -> None:
     """The brace plate with the dispenser's nest(s), the two housings (mocap bodies: the conveyor moves them,
     brace_stream.py), the plugs of blocked holes (mocap, where some brace has one) and the horn(s)."""
-    T_base_brace = layout_brace(p)
-    bx, by, bt = (np.array(p.brace_size_mm) * MM)
+    scene = p.scene
+    T_base_brace = layout_brace(scene)
+    bx, by, bt = (np.array(scene.brace_size_mm) * MM)
     brace = ET.SubElement(world, "body", name="brace", pos=_f(T_base_brace[:3, 3]),
                           quat=_f(_quat_from_R(T_base_brace[:3, :3])))
     ET.SubElement(brace, "geom", {"class": "part"}, name="brace_plate", type="box", size=_f([bx / 2, by / 2, bt / 2]),
                   pos=_f([0, 0, -bt / 2]), rgba="0.4 0.45 0.5 1", group="1")
-    for name, c, half, ang in nest_wall_boxes(p, variant):
+    for name, c, half, ang in nest_wall_boxes(scene, variant):
         ET.SubElement(brace, "geom", {"class": "part"}, name=name, type="box", size=_f(np.array(half) * MM),
                       pos=_f(c * MM), quat=_f(_quat_z(ang)), rgba="0.35 0.4 0.45 1", group="1")
     for side in SIDES:
@@ -204,7 +205,7 @@ def _add_brace_and_parts(world: ET.Element, asset: ET.Element, p: SimUR5Params, 
             ET.SubElement(body, "geom", {"class": "part"}, name=f"housing_{side}_box{k}", type="box",
                           size=_f(np.asarray(b["half_mm"]) * MM), pos=_f(np.asarray(b["center_mm"]) * MM),
                           quat=_f(_quat_z(b["yaw_rad"])))
-    for side, shallowest in jam_sides(p).items():  # a foreign body in the hole (fault injection): a plug
+    for side, shallowest in jam_sides(scene).items():  # a foreign body in the hole (fault injection): a plug
         plug = ET.SubElement(world, "body", name=f"jam_{side}", mocap="true", pos="0 0 -50")
         ET.SubElement(plug, "geom", {"class": "part"}, name=f"housing_{side}_jam", type="cylinder",
                       size=_f([variant.housing.hole_diameter_mm / 2 * MM * 1.02,
@@ -221,7 +222,7 @@ def _add_brace_and_parts(world: ET.Element, asset: ET.Element, p: SimUR5Params, 
                       mass="0")
 
 
-def layout_brace(p: SimUR5Params) -> np.ndarray:
+def layout_brace(p: SimSceneParams) -> np.ndarray:
     """T_base_brace (metres)."""
     T = np.eye(4)
     T[:3, :3] = rpy_to_R((0.0, 0.0, math.radians(p.brace_yaw_deg)))

@@ -2,9 +2,55 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pipeline_core import transforms as tf
+
+from .scene import MM
+
+
+def _horn_truth(world, h: str) -> dict:
+    Th = world.T_base_horn(h)
+    a = math.radians(world.layout.horn_dispensing[h])
+    bead_dir = Th[:3, :3] @ np.array([math.cos(a), math.sin(a), 0.0])
+    Th[:3, 3] /= MM
+    Tn = world.layout.T_base_nest[h].copy()
+    Tn[:3, 3] /= MM
+    return {"T_base_horn_mm": Th, "dispensing_deg_in_horn": world.layout.horn_dispensing[h],
+            "dispensing_deg_base": math.degrees(math.atan2(bead_dir[1], bead_dir[0])) % 360.0,
+            "grasped": world.grasped_horn == h, "T_base_nest_mm": Tn}
+
+
+def world_truth(world) -> dict:
+    """The :class:`~.world.SimWorld`'s ground truth now (``world.truth()``), for tests and benchmarks.
+
+    ``horns``: per horn label (``horn``, or ``horn_left`` / ``horn_right``) its pose, bead angle (in the horn,
+    and in base) and whether it is held. A one-nest cell also has the one horn's keys at the top level."""
+    T_h = {}
+    for side, T in world.layout.T_base_housing.items():
+        Tm = T.copy()
+        Tm[:3, 3] /= MM
+        T_h[side] = Tm
+    horns = {h: _horn_truth(world, h) for h in world.horn_labels}
+    out: dict = {
+        "brace": world.brace_index,
+        "exchanging": world.stream.exchange_t0_s is not None,
+        "T_base_housing_mm": T_h,
+        "horns": horns,
+        "T_base_scanner_true_mm": world.T_base_scanner_true_mm(),
+        "T_base_scanner_believed_mm": world.T_base_scanner_believed_mm(),
+        "horn_grasped": world.grasped,
+        "grasped_horn": world.grasped_horn,
+        "max_horn_penetration_mm": world.max_horn_penetration_m / MM,
+        "wrench_true_sensor_frame": world.wrench_sensor_frame(),
+    }
+    if world.horn_labels == ("horn",):
+        one = horns["horn"]
+        out.update({"T_base_horn_mm": one["T_base_horn_mm"], "horn_dispensing_deg_in_horn":
+                    one["dispensing_deg_in_horn"], "horn_dispensing_deg_base": one["dispensing_deg_base"]})
+    return out
 
 
 def true_theta_deg(tcp_pose_base: list[float], T_base_H_mm: np.ndarray) -> float:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from earphone_plugins.parts import TriMesh, horn_mesh, housing_mesh, load_mesh_mm
+from earphone_plugins.parts import TriMesh, box_mesh, horn_mesh, housing_mesh, load_mesh_mm
 from pipeline_core.errors import UserInputError
 
 from . import brace_stream as bstream
@@ -21,22 +21,15 @@ from .brace_stream import T_of as _T
 from .params import SimLaserParams, SimUR5Params
 from .scanner_axis import ScannerObstacle, scanner_mjcf
 from .scene import MM, SceneLayout, build_mjcf, layout_brace, rpy_to_R
+from .truth import world_truth
 
 SHARED_KEY = "sim.world"
 __all__ = ["POSE_PRESETS", "SHARED_KEY", "SimWorld", "stream_rng"]
 
 
-def _box_mesh(center, half, R: np.ndarray | None = None) -> TriMesh:
-    R = np.eye(3) if R is None else R
-    sx, sy, sz = half
-    v = np.array([[x, y, z] for x in (-sx, sx) for y in (-sy, sy) for z in (-sz, sz)], float) @ R.T + center
-    f = [(0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3), (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5),
-         (0, 5, 1), (2, 3, 7), (2, 7, 6)]
-    return TriMesh(v, np.array(f, dtype=np.int64))
-
-
 class SimWorld:
-    """MuJoCo cell built from the robot backend's params, the variant and the seed."""
+    """MuJoCo cell built from the robot backend's params (the arm, the physics and ``params.scene``), the variant
+    and the seed."""
 
     def __init__(self, params: SimUR5Params, variant, seed: int, recipe_dir: Path | None = None,
                  first_brace: int = 0, laser: SimLaserParams | None = None):
@@ -47,15 +40,16 @@ class SimWorld:
 
         self._mj = mujoco
         self.p = params
+        self.scene = scene = params.scene
         self.variant = variant
         self.seed = seed
         self.recipe_dir = Path(recipe_dir) if recipe_dir else Path.cwd()
-        problem = bstream.check_nests(params, variant)
+        problem = bstream.check_nests(scene, variant)
         if problem:
             raise UserInputError(problem)
-        self.horn_labels = bstream.horn_labels(params)
-        self.T_base_brace_m = layout_brace(params)
-        draws = draw_brace(params, variant, seed, first_brace)
+        self.horn_labels = bstream.horn_labels(scene)
+        self.T_base_brace_m = layout_brace(scene)
+        draws = draw_brace(scene, variant, seed, first_brace)
         self.layout = self._layout(draws)
         self.housing_scan_mesh = self._housing_scan_meshes()
         self.laser_params = laser if laser is not None else SimLaserParams()
@@ -72,7 +66,6 @@ class SimWorld:
         self._grip_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "gripper")
         self.horn_geoms = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{h}_body")
                                     for h in self.horn_labels])
-        self._horn_geom = int(self.horn_geoms[0])  # the first horn's collision geom (older callers)
         self._tcp_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tcp")
         self._ft_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft_site")
         self._welds = {h: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp" if h == "horn" else
@@ -128,11 +121,12 @@ class SimWorld:
     # ------------------------------------------------------------------ layout
     def _layout(self, draws) -> SceneLayout:
         """The first brace's layout (both housings are built, a missing one is then parked), the nests."""
-        T_bb = self.T_base_brace_m
+        T_bb, slots = self.T_base_brace_m, self.scene.housing_slots_mm
         h = self.variant.housing.height_mm
-        T_housing = {s: T_bb @ (T if T is not None else _T(np.eye(3), np.array([*self.p.housing_slots_mm[s], h]) * MM))
+        T_housing = {s: T_bb @ (T if T is not None else _T(np.eye(3), np.array([*slots[s], h]) * MM))
                      for s, T in draws.T_brace_housing.items()}
-        T_nest = {h: T_bb @ _T(np.eye(3), [x * MM, y * MM, 0.0]) for h, (x, y) in bstream.nests_xy_mm(self.p).items()}
+        nests = bstream.nests_xy_mm(self.scene)
+        T_nest = {h: T_bb @ _T(np.eye(3), [x * MM, y * MM, 0.0]) for h, (x, y) in nests.items()}
         return SceneLayout(T_housing, T_nest, dict(draws.horn_bead_deg))
 
     def _housing_scan_meshes(self) -> dict[str, TriMesh]:
@@ -320,11 +314,11 @@ class SimWorld:
 
     # ------------------------------------------------------------------ scanner geometry
     def T_base_scanner_true_mm(self) -> np.ndarray:
-        p = self.p
+        p = self.scene
         return _T(rpy_to_R(np.radians(p.scanner_rpy_deg)), np.array(p.scanner_origin_mm, float))
 
     def T_base_scanner_believed_mm(self) -> np.ndarray:
-        e = self.p.scanner_calibration_error
+        e = self.scene.scanner_calibration_error
         return self.T_base_scanner_true_mm() @ _T(rpy_to_R(np.radians(e[3:6])), e[:3])
 
     def set_scan_scene(self, meshes: list[tuple[str, TriMesh]], include_cell: bool = False) -> None:
@@ -352,10 +346,10 @@ class SimWorld:
             out.append((h, horn_mesh(self.variant, self.layout.horn_dispensing[h]).transformed(Th)))
         Tb = self.T_base_brace_m.copy()
         Tb[:3, 3] /= MM
-        bx, by, bt = self.p.brace_size_mm
-        brace = _box_mesh(np.array([0, 0, -bt / 2]), (bx / 2, by / 2, bt / 2))
-        for _name, c, half, a in bstream.nest_wall_boxes(self.p, self.variant):
-            brace = brace.concat(_box_mesh(c, half, rpy_to_R((0, 0, a))))
+        bx, by, bt = self.scene.brace_size_mm
+        brace = box_mesh(np.array([0, 0, -bt / 2]), (bx / 2, by / 2, bt / 2))
+        for _name, c, half, a in bstream.nest_wall_boxes(self.scene, self.variant):
+            brace = brace.concat(box_mesh(c, half, a))
         out.append(("brace", brace.transformed(Tb)))
         return out
 
@@ -370,45 +364,9 @@ class SimWorld:
         return T @ _T(np.eye(3), [0.0, travel_mm, 0.0])
 
     # ------------------------------------------------------------------ truth (tests/benchmarks only)
-    def _horn_truth(self, h: str) -> dict:
-        Th = self.T_base_horn(h)
-        a = math.radians(self.layout.horn_dispensing[h])
-        bead_dir = Th[:3, :3] @ np.array([math.cos(a), math.sin(a), 0.0])
-        Th[:3, 3] /= MM
-        Tn = self.layout.T_base_nest[h].copy()
-        Tn[:3, 3] /= MM
-        return {"T_base_horn_mm": Th, "dispensing_deg_in_horn": self.layout.horn_dispensing[h],
-                "dispensing_deg_base": math.degrees(math.atan2(bead_dir[1], bead_dir[0])) % 360.0,
-                "grasped": self.grasped_horn == h, "T_base_nest_mm": Tn}
-
     def truth(self) -> dict:
-        """Ground truth for tests and benchmarks. Stages must never call this.
-
-        ``horns``: per horn label (``horn``, or ``horn_left`` / ``horn_right``) its pose, bead angle (in the horn,
-        and in base) and whether it is held. A one-nest cell also has today's top-level horn keys."""
-        T_h = {}
-        for side, T in self.layout.T_base_housing.items():
-            Tm = T.copy()
-            Tm[:3, 3] /= MM
-            T_h[side] = Tm
-        horns = {h: self._horn_truth(h) for h in self.horn_labels}
-        out: dict = {
-            "brace": self.brace_index,
-            "exchanging": self.stream.exchange_t0_s is not None,
-            "T_base_housing_mm": T_h,
-            "horns": horns,
-            "T_base_scanner_true_mm": self.T_base_scanner_true_mm(),
-            "T_base_scanner_believed_mm": self.T_base_scanner_believed_mm(),
-            "horn_grasped": self.grasped,
-            "grasped_horn": self.grasped_horn,
-            "max_horn_penetration_mm": self.max_horn_penetration_m / MM,
-            "wrench_true_sensor_frame": self.wrench_sensor_frame(),
-        }
-        if self.horn_labels == ("horn",):
-            one = horns["horn"]
-            out.update({"T_base_horn_mm": one["T_base_horn_mm"], "horn_dispensing_deg_in_horn":
-                        one["dispensing_deg_in_horn"], "horn_dispensing_deg_base": one["dispensing_deg_base"]})
-        return out
+        """Ground truth for tests and benchmarks (:func:`~.truth.world_truth`). Stages must never call this."""
+        return world_truth(self)
 
     def close(self) -> None:
         """End of run. Model and data stay readable (the run-end render uses them); GC frees them."""

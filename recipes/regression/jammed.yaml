@@ -6,7 +6,7 @@ name: regression_jammed
 cell:
   robot:
     params:
-      hole_blocked_depth_mm: {left: 0.5}
+      scene: {hole_blocked_depth_mm: {left: 0.5}}
 expect:
   success: false
   peak_force_n_max: 100.0

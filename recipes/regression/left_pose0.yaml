@@ -5,7 +5,7 @@ schema_version: 2
 name: regression_left_pose0
 cell:
   robot:
-    params: {housing_pose: pose0}
+    params: {scene: {housing_pose: pose0}}
 expect:
   success: true
   cycle_time_s_max: 6.0

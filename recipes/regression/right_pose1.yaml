@@ -5,7 +5,7 @@ schema_version: 2
 name: regression_right_pose1
 cell:
   robot:
-    params: {housing_pose: pose1}
+    params: {scene: {housing_pose: pose1}}
 expect:
   success: true
   cycle_time_s_max: 6.0

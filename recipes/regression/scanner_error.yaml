@@ -6,7 +6,8 @@ name: regression_scanner_error
 cell:
   robot:
     params:
-      scanner_calibration_error: [0.9, 0.3, 0.0, 0.0, 0.0, 1.0]   # mm, mm, mm, deg, deg, deg
+      scene:
+        scanner_calibration_error: [0.9, 0.3, 0.0, 0.0, 0.0, 1.0]   # mm, mm, mm, deg, deg, deg
 expect:
   success: true
   cycle_time_s_max: 6.0
