@@ -228,6 +228,13 @@ def test_bad_stream_params_say_what_is_expected(params, message):
         SimUR5Params(scene=params)
 
 
+def test_a_scene_key_beside_the_robots_is_refused_with_its_place():
+    with pytest.raises(ValidationError, match=r"housing_pose, perturb_xy_mm: .* under `scene:` "
+                                              r"\(cell\.robot\.params\.scene\.housing_pose"):
+        SimUR5Params(housing_pose="pose1", perturb_xy_mm=0.5)
+    assert SimUR5Params(scene={"housing_pose": "pose1"}).scene.housing_pose == "pose1"
+
+
 def test_overlapping_nests_are_refused_by_name():
     with pytest.raises(UserInputError, match=r"horn_nests_mm: the nests .* overlap"):
         make_cell(scene={"horn_nests_mm": {"left": (-4.0, 20.0), "right": (4.0, 20.0)}})
