@@ -14,8 +14,8 @@ import numpy as np
 
 from pipeline_core.interfaces import ForceTorqueSensor, WrenchSample
 
+from .brace_stream import stream_rng
 from .params import SimGammaParams
-from .world import stream_rng
 
 
 class SimGamma(ForceTorqueSensor):

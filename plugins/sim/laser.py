@@ -25,9 +25,9 @@ import numpy as np
 from pipeline_core.errors import ScanOccluded
 from pipeline_core.interfaces import LineScanner, ScanResult
 
+from .brace_stream import stream_rng
 from .occluders import Fan, occluded_profiles, occluders_from_log
 from .params import SimLaserParams
-from .world import stream_rng
 
 OCCLUSION_EPS_MM = 1e-3
 

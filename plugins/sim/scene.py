@@ -13,7 +13,7 @@ import numpy as np
 
 from earphone_plugins.parts import horn_mesh, housing_collision_boxes, housing_mesh
 
-from .brace_stream import NEST_GAP_MM, NEST_WALL_MM, SIDES, jam_half_height_mm, jam_sides, nest_wall_boxes, rpy_to_R
+from .brace_stream import SIDES, jam_half_height_mm, jam_sides, nest_wall_boxes, rpy_to_R
 from .kinematics import UR5_DH_A, UR5_DH_ALPHA, UR5_DH_D
 from .params import Side, SimSceneParams, SimUR5Params
 from .scanner_axis import ARM_CONAFFINITY, ARM_CONTYPE, HeadGeometry, add_scanner_bodies
@@ -24,7 +24,7 @@ UR5_LINK_MASS = (3.7, 8.393, 2.275, 1.219, 1.219, 0.1879)
 PART_GROUP = 3  # collision geoms (hidden in renders)
 #: arm links and the F/T sensor collide with the scanner only (scanner_axis.py: collision bits)
 ARM_COLLIDES = {"contype": str(ARM_CONTYPE), "conaffinity": str(ARM_CONAFFINITY)}
-__all__ = ["MM", "NEST_GAP_MM", "NEST_WALL_MM", "SceneLayout", "build_mjcf", "layout_brace", "rpy_to_R"]
+__all__ = ["MM", "SceneLayout", "build_mjcf", "layout_brace"]
 
 
 @dataclass

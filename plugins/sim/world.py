@@ -16,15 +16,15 @@ from earphone_plugins.parts import TriMesh, box_mesh, horn_mesh, housing_mesh, l
 from pipeline_core.errors import UserInputError
 
 from . import brace_stream as bstream
-from .brace_stream import POSE_PRESETS, BraceStream, draw_brace, stream_rng
+from .brace_stream import BraceStream, draw_brace, rpy_to_R
 from .brace_stream import T_of as _T
 from .params import SimLaserParams, SimUR5Params
 from .scanner_axis import ScannerObstacle, scanner_mjcf
-from .scene import MM, SceneLayout, build_mjcf, layout_brace, rpy_to_R
+from .scene import MM, SceneLayout, build_mjcf, layout_brace
 from .truth import world_truth
 
 SHARED_KEY = "sim.world"
-__all__ = ["POSE_PRESETS", "SHARED_KEY", "SimWorld", "stream_rng"]
+__all__ = ["SHARED_KEY", "SimWorld"]
 
 
 class SimWorld:
