@@ -10,7 +10,9 @@ from .params import SimGammaParams, SimLaserParams, SimUR5Params
 
 
 @dataclass
-class SimCell:
+class SimBackends:
+    """A world and the three sim backends built on it (the PLCs' ``SimCell`` is :mod:`.plc.cell`)."""
+
     world: object
     robot: object
     ft_sensor: object
@@ -18,7 +20,7 @@ class SimCell:
 
 
 def make_cell(seed: int = 0, variant: Variant | None = None, robot: dict | None = None, ft: dict | None = None,
-              laser: dict | None = None, first_brace: int = 0) -> SimCell:
+              laser: dict | None = None, first_brace: int = 0) -> SimBackends:
     """World + sim_ur5 + sim_gamma + sim_laser from plain dicts of their params (as in a recipe);
     ``first_brace``: the brace at the stop (as ``line.first_brace``)."""
     from .ftsensor import SimGamma
@@ -29,4 +31,4 @@ def make_cell(seed: int = 0, variant: Variant | None = None, robot: dict | None 
     p = SimUR5Params(**(robot or {}))
     lp = SimLaserParams(**(laser or {}))
     world = SimWorld(p, variant or Variant(), seed, first_brace=first_brace, laser=lp)
-    return SimCell(world, SimUR5(p, world), SimGamma(SimGammaParams(**(ft or {})), world), SimLaser(lp, world))
+    return SimBackends(world, SimUR5(p, world), SimGamma(SimGammaParams(**(ft or {})), world), SimLaser(lp, world))
