@@ -17,9 +17,9 @@ import pytest
 from endings_helpers import ROOT, Run, temp_files
 
 from earphone_plugins.cellio.link import ABORTED_RESULT_CODE
-from earphone_plugins.cellio.params import SimBehaviour
 from earphone_plugins.cellio.regmap import RegisterMap
-from earphone_plugins.cellio.simcell import SimCell
+from earphone_plugins.sim.plc.cell import SimCell
+from earphone_plugins.sim.plc.params import SimBehaviour
 from pipeline_core.ending import make_temp, remove_stale_temps
 from pipeline_core.engine import Engine
 from pipeline_core.recipe import load_recipe
