@@ -16,7 +16,6 @@ left); the arm, gripper and a held horn are tested analytically per profile wher
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Any
 
@@ -30,6 +29,8 @@ from .occluders import Fan, occluded_profiles, occluders_from_log
 from .params import SimLaserParams
 
 OCCLUSION_EPS_MM = 1e-3
+#: rays cast per Open3D call (about 0.1 s of one core each)
+CAST_RAYS = 65536
 
 
 class SimLaser(LineScanner):
@@ -50,8 +51,7 @@ class SimLaser(LineScanner):
     def ray_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Profile y positions (n_prof,), fan ray origins (n_px, 3) and unit directions (n_px, 3) at y=0."""
         p = self.p
-        n_prof = int(math.floor(p.scan_length_mm / p.profile_pitch_mm + 1e-9)) + 1
-        ys = np.arange(n_prof) * p.profile_pitch_mm
+        ys = np.arange(p.n_profiles()) * p.profile_pitch_mm
         x_wd = (np.arange(p.n_px) - (p.n_px - 1) / 2) * p.resolution_x_mm
         apex = np.array([0.0, 0.0, -p.fan_apex_mm])
         d = np.stack([x_wd, np.zeros(p.n_px), np.full(p.n_px, p.working_distance_mm + p.fan_apex_mm)], axis=1)
@@ -176,8 +176,14 @@ class SimLaser(LineScanner):
         for k in range(n_prof):
             key = frozenset(n for n, mv in zip(obs.free_names, moved[k]) if mv)
             groups.setdefault(key, []).append(k)
-        parts = [self._cast(self._scene(T_C_base, meshes, key), ys, o1, d1, np.asarray(prof))
-                 for key, prof in groups.items()]
+        # cast in batches of CAST_RAYS rays: each Open3D call is short, so the run's thread stays interruptible
+        # (a dead peer ends the run within 0.5 s) and the working memory per call is bounded
+        step = max(1, CAST_RAYS // n_px)
+        parts = []
+        for key, prof in groups.items():
+            scene = self._scene(T_C_base, meshes, key)
+            pa = np.asarray(prof)
+            parts += [self._cast(scene, ys, o1, d1, pa[i:i + step]) for i in range(0, len(pa), step)]
         if len(parts) == 1:
             idx, px, prof_i, th, z, seen = parts[0]
         else:
