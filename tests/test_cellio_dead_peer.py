@@ -118,9 +118,9 @@ def test_a_peer_dying_while_the_pc_matches_ends_the_run_within_half_a_second(tmp
 
 def test_a_dead_slave_still_lets_the_live_master_hear_the_job_aborted():
     from earphone_plugins.cellio.link import ABORTED_RESULT_CODE
-    from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
     from earphone_plugins.cellio.peerwatch import PeerLost
-    from earphone_plugins.cellio.simcell import SimPlcLink
+    from earphone_plugins.sim.plc.cell import SimPlcLink
+    from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 
     lk = SimPlcLink(SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0)))
     try:
@@ -141,8 +141,8 @@ def test_a_dead_slave_still_lets_the_live_master_hear_the_job_aborted():
 
 
 def test_an_exception_response_is_an_answer_not_a_dead_peer():
-    from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
-    from earphone_plugins.cellio.simcell import SimPlcLink
+    from earphone_plugins.sim.plc.cell import SimPlcLink
+    from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
 
     lk = SimPlcLink(SimPlcParams(behaviour=SimBehaviour(brace_delay_s=0.0)))
     try:
