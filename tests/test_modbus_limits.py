@@ -15,9 +15,9 @@ from wire_helpers import wait_until
 
 from benchmarks.bench_cellio import concurrent_reads
 from earphone_plugins.cellio.mbserver import MAX_CLIENTS
-from earphone_plugins.cellio.params import SimBehaviour
 from earphone_plugins.cellio.regmap import RegisterMap
-from earphone_plugins.cellio.simcell import SimCell
+from earphone_plugins.sim.plc.cell import SimCell
+from earphone_plugins.sim.plc.params import SimBehaviour
 
 MAP = RegisterMap()
 
