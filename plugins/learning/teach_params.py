@@ -10,16 +10,11 @@ from pydantic import Field
 
 from earphone_plugins.parts.probe import ProbeParams
 from pipeline_core.limits import Seed
-from pipeline_core.migrations import moved_keys
-from pipeline_core.params import StrictModel
-from pipeline_core.tool import UsesTool
+from pipeline_core.variant import StrictModel
 
 
 class OperatorParams(StrictModel):
-    """Operator teaching (times in seconds, forces in N). The tool's mass, centre of mass and TCP, for the
-    gravity compensation per pose and the torque shown, are the recipe's ``tool:`` block."""
-
-    moved_keys: ClassVar[dict[str, str]] = moved_keys("teach.operator")
+    """Operator teaching (times in seconds, forces in N)."""
 
     force_window_n: float = Field(1.0, gt=0, le=20, description="ready when |F| is within this of the taught force")
     ready_hold_s: float = Field(0.3, gt=0, le=10, description="... for this long")
@@ -27,16 +22,19 @@ class OperatorParams(StrictModel):
     guide_speed_mm_s: float = Field(5.0, gt=0, le=50, description="force mode: speed limit of the guided axes")
     guide_rot_speed_deg_s: float = Field(10.0, gt=0, le=90, description="force mode: rotation speed limit")
     press_speed_mm_s: float = Field(2.0, gt=0, le=20, description="force mode: speed limit along −z_H")
+    tool_mass_kg: float = Field(0.353, ge=0, le=5, description="mass below the sensor (gripper + horn), for the "
+                                "gravity compensation per pose (the executor's tool_mass_kg)")
+    tool_com_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 30.0), description="its centre of mass in "
+                                                          "the sensor frame (the executor's tool_com_sensor_mm)")
+    tcp_in_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 60.0), description="TCP origin in the sensor "
+                                                         "frame: the view shows the torque about it")
     view_rate_hz: float = Field(10.0, gt=0, le=60, description="live view refresh rate")
     max_wait_s: float = Field(600.0, gt=0, le=7200, description="a point left this long ends in a protective stop")
 
 
-class TeachParams(UsesTool):
-    """``pipeline teach --teach`` values; the sensor's yaw on the tool and the operator's gravity compensation
-    are the recipe's ``tool:`` block (:meth:`with_tool`)."""
-
-    #: keys that moved (an old key gets an error naming its new place: the probe block, the `tool:` block)
-    moved_keys: ClassVar[dict[str, str]] = moved_keys("teach")
+class TeachParams(StrictModel):
+    #: keys that moved into the shared probe block (an old key gets an error naming its new place)
+    moved_keys: ClassVar[dict[str, str]] = {"tilt_deg": "probe.tilt_deg", "force_threshold_n": "probe.force_n"}
 
     probe: ProbeParams = Field(default_factory=ProbeParams, description="the taught contact: tilt and force, "
                                "the same block as the executor's `probe:` (phase II probes as taught)")
@@ -65,6 +63,8 @@ class TeachParams(UsesTool):
     stale_timeout_s: float = Field(0.1, gt=0, le=5, description="time without a new sensor sample before a stop (s)")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
+    sensor_yaw_deg: float = Field(0.0, ge=-360, le=360, description="sensor x axis from the tool x axis, about "
+                                  "tool z (the executor's sensor_yaw_deg)")
     tool_yaw_deg: float = Field(0.0, ge=-360, le=360, description="tool turned about its z axis (the horn "
                                 "axis) from x_tool = x_H while teaching: the executor meets the housing at any "
                                 "yaw (the side rule), so a model should be taught at several")
@@ -79,9 +79,4 @@ class TeachParams(UsesTool):
     interference_max_n: float = Field(2.0, gt=0, le=50, description="lateral force at which the drag stops")
     seed: Seed = Field(0, description="seed (0..2**32-1) of the scripted non-point contacts and interferences")
     operator: OperatorParams = Field(default_factory=OperatorParams, description="--mode operator: force window, "
-                                     "ready time, guiding speeds, view")
-
-    @property
-    def sensor_yaw_deg(self) -> float:
-        """The sensor's x axis from the tool's, about the tool z (``tool.sensor_yaw_deg``)."""
-        return self._tool.sensor_yaw_deg
+                                     "ready time, guiding speeds, the tool's mass for gravity compensation, view")
