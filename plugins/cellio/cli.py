@@ -107,11 +107,14 @@ def _from_recipe(path: str, behaviour):
 
 
 def add_serve_commands(cli) -> None:
-    """Add ``serve sim-cell`` and ``serve netft`` to the shared ``serve`` group (other plugins add their servers
+    """Add ``serve sim-cell``, ``serve netft`` and ``serve ur-controller`` to the shared ``serve`` group (other
+    plugins add their servers
     beside it)."""
     from pipeline_core.cli import add_subcommand
 
     from .ft_cli import serve_netft
+    from .urctl.serve import ur_controller
 
     add_subcommand(cli, "serve", sim_cell, help="Run simulated devices as network servers.")
     add_subcommand(cli, "serve", serve_netft, help="Run simulated devices as network servers.")
+    add_subcommand(cli, "serve", ur_controller, help="Run simulated devices as network servers.")
