@@ -293,7 +293,22 @@ def make_fake_ur(state: FakeUr):
             return list(state.q) if out is None else out
 
         def getForwardKinematics(self, q=(), tcp_offset=()):
+            state.record("getForwardKinematics", list(q), list(tcp_offset))
             return list(state.pose)
+
+        def getInverseKinematicsHasSolution(self, x, qnear=(), max_position_error=1e-10,
+                                            max_orientation_error=1e-10):
+            out = state.record("getInverseKinematicsHasSolution", x)
+            return True if out is None else out
+
+        def getTCPOffset(self):
+            return [0.0, 0.0, 0.0933, 0.0, 0.0, 0.0]
+
+        def speedStop(self, a=10.0):
+            return self._r("speedStop", a)
+
+        def servoStop(self, a=10.0):
+            return self._r("servoStop", a)
 
     class RTDEReceiveInterface:
         def __init__(self, hostname, frequency=-1.0, variables=(), verbose=False,
@@ -334,6 +349,9 @@ def make_fake_ur(state: FakeUr):
 
         def getSpeedScaling(self):
             return 1.0
+
+        def getSpeedScalingCombined(self):
+            return state.speed_fraction
 
         def getTimestamp(self):
             return time.monotonic() - self._t0

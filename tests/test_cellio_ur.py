@@ -53,19 +53,16 @@ def test_watchdog_is_armed_by_the_first_motion_not_at_connect(ur):
     assert "setWatchdog" not in state.names() and state.watchdog_kicks == 0  # scan and match run first
     robot.speedL([0, 0, -0.01, 0, 0, 0])
     assert ("setWatchdog", 10.0) in state.calls
-    kicks = state.watchdog_kicks
-    robot.getActualTCPForce()
-    assert state.watchdog_kicks > kicks  # every call once armed
+    assert state.watchdog_kicks == 0  # the streamed command feeds the watchdog: no kick may replace it
 
 
-def test_moveL_is_sent_async_and_followed_with_watchdog_kicks(ur):
+def test_moveL_is_sent_async_and_followed_to_its_target(ur):
     robot, state = ur
     target = [0.45, -0.12, 0.25, 0.0, 3.1416, 0.1]
     assert robot.moveL(target, 0.5, 1.0) is True
     call = next(c for c in state.calls if c[0] == "moveL")
     assert call[1] == target and call[4] is True  # asynchronous
     assert state.pose == target
-    assert state.watchdog_kicks >= 1
     assert "triggerProtectiveStop" not in state.names()
 
 
@@ -134,9 +131,10 @@ def test_contact_primitives_are_part_of_the_robot_interface(ur):
 
 def test_unreachable_pose_is_value_error(ur):
     robot, state = ur
-    state.fail["getInverseKinematics"] = []
+    state.fail["getInverseKinematicsHasSolution"] = False
     with pytest.raises(ValueError, match="no inverse kinematics"):
         robot.getInverseKinematics([2.0, 0, 0, 0, 0, 0])
+    assert "getInverseKinematics" not in state.names()  # asked first: an IK without solution stops the script
 
 
 def test_connect_failure_names_robot():

@@ -218,3 +218,6 @@ class UrRtdeParams(StrictModel):
     force_mode_gain_scaling: float = Field(1.0, ge=0, le=2, description="forceModeSetGainScaling before forceMode")
     payload_kg: float | None = Field(None, ge=0, le=5, description="setPayload mass at connect (None: leave)")
     payload_cog_m: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    contact_force_n: float = Field(10.0, gt=0, le=200, description="CB3 moveUntilContact (run by the PC on the "
+                                   "controller's wrench estimate): contact above this force against the motion")
+    contact_timeout_s: float = Field(10.0, gt=0, le=120, description="moveUntilContact gives up after this")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from typing import Any, Literal
 
-from pipeline_core.errors import InfrastructureError
+from pipeline_core.errors import InfrastructureError, UserInputError
 
 Series = Literal["cb3", "e_series"]
 #: RTDE control rate of each controller generation (Hz): the rate its control script runs at
@@ -81,3 +81,33 @@ def status_lines(dash: Any) -> list[tuple[str, str]]:
     out.insert(1, ("controller", f"{SERIES_NAME[series]}, RTDE at {CONTROL_RATE_HZ[series]} Hz" if series
                    else "unknown (set cell.robot.params.controller)"))
     return out
+
+
+def controller_of(p: Any, dashboard_cls: Any, label: str) -> tuple[str, str]:
+    """(series, PolyScope version) from the dashboard, checked against the recipe's controller and rate."""
+    version, read = "", None
+    try:
+        dash = open_dashboard(dashboard_cls, p.host, p.dashboard_port, p.dashboard_timeout_s)
+    except InfrastructureError as exc:
+        if p.controller == "auto":
+            raise InfrastructureError(f"{exc}; the control rate comes from it: name the controller "
+                                      f"(cell.robot.params.controller: cb3 or e_series) to run without") from None
+    else:
+        try:
+            read, version = controller_series(dash)
+        finally:
+            dash.disconnect()
+        if read is None and p.controller == "auto":
+            raise InfrastructureError(f"{label}: cannot tell CB3 from e-Series by the PolyScope version "
+                                      f"{version!r}; set cell.robot.params.controller")
+    if p.controller != "auto" and read is not None and read != p.controller:
+        raise UserInputError(f"cell.robot.params.controller: {p.controller}, but the controller at {p.host} "
+                             f"is a {SERIES_NAME[read]} (PolyScope {version})")
+    series = read or p.controller
+    rate = CONTROL_RATE_HZ[series]
+    if p.control_rate_hz is not None and p.control_rate_hz != rate:
+        raise UserInputError(
+            f"cell.robot.params.control_rate_hz: {p.control_rate_hz} Hz, but the controller at {p.host} is a "
+            f"{SERIES_NAME[series]}{f' (PolyScope {version})' if version else ''} and runs RTDE at "
+            f"{rate} Hz: set control_rate_hz: {rate} (or leave it out) and check the recipe's timing")
+    return series, version

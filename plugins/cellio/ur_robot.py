@@ -1,36 +1,49 @@
 """UR robot through ur_rtde: RTDEControlInterface, RTDEReceiveInterface, RTDEIOInterface.
 
-* Every call that reports failure (False, an exception, a lost connection, a protective or
-  emergency stop seen afterwards) ends in ``triggerProtectiveStop`` and an
-  InfrastructureError naming the robot and the call.
-* The controller watchdog (``setWatchdog``) is armed with the first motion command (not at
-  connect: the scanner and matcher stages run seconds before the arm moves) and kicked by every
-  call after that, in every ``waitPeriod`` and while a move is followed, so a dead PC stops the arm.
-* Moves are sent asynchronously and followed here (target reached within tolerance,
-  protective stop, timeout from distance / speed), so the watchdog keeps being kicked.
-* Contact phases map to the controller's own primitives: :meth:`moveUntilContact`, and
-  :meth:`forceMode` with damping and gain scaling set *before* entering it.
+* Every call that reports failure (False, an exception, ``ValueError`` from ur_rtde's range checks, a
+  non-finite pose, a lost connection, a protective or emergency stop seen afterwards) ends in
+  ``triggerProtectiveStop`` and an InfrastructureError naming the robot and the call.
+* The controller watchdog (``setWatchdog``) is armed with the first motion command (the scanner and matcher
+  stages run seconds before the arm moves). Commands feed it while the PC streams; between commands a
+  kicker thread feeds it only while the arm is not streaming motion and no command went out for three
+  controller cycles, so a kick never replaces an unread streaming command (ur_watchdog.py). Blocking
+  controller calls longer than the watchdog period (moveUntilContact) relax it for their duration.
+* Moves are sent asynchronously and followed here (target reached within tolerance, protective stop,
+  timeout from distance / speed).
+* Speed and servo modes end with ``speedStop`` / ``servoStop`` (``stopL`` ends only a move: the speed thread
+  would keep control of the arm and the next move stop the control script).
+* Contact phases map to the controller's own primitives: :meth:`moveUntilContact`, and :meth:`forceMode`
+  with damping and gain scaling set *before* entering it (once, not with every call). On CB3 ur_rtde strips
+  both moveUntilContact and forceModeSetGainScaling from its script: moveUntilContact runs here as a speedL
+  loop on the controller's wrench estimate, and a gain scaling other than 1 is refused.
+* Kinematics: FK with the controller's TCP offset passed explicitly (read at connect); IK asks
+  ``getInverseKinematicsHasSolution`` first (an IK without solution is a runtime error that stops the
+  control script).
 * The control rate is the controller's (CB3 125 Hz, e-Series 500 Hz, from the dashboard's PolyScope
   version or the recipe's ``controller``); a recipe written for another rate is refused.
 * Before every motion: the RTDE connection, the safety mode (protective stop, safeguard stop, emergency
-  stop, each with its own message), the runtime state (the control script still running) and the
-  pendant's speed slider (refused below 100 %, or move timeouts scaled: ``speed_slider``).
+  stop, each with its own message), the runtime state (the control script still running) and the combined
+  speed scaling (the pendant's slider times a safety-reduced mode; refused below 100 %, or move timeouts
+  scaled: ``speed_slider``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import threading
 import time
 from typing import Any
 
 import numpy as np
 
-from pipeline_core.errors import InfrastructureError, UserInputError
+from pipeline_core.errors import InfrastructureError
 from pipeline_core.interfaces import RobotBackend
 
 from . import ur_dashboard
 from .params import UrRtdeParams
+from .ur_contact import UrContactMixin
+from .ur_watchdog import WatchdogKicker
 
 #: RTDEControlInterface flags (ur_rtde 1.6; tests/test_cellio_ur.py checks them against the installed module)
 FLAG_UPLOAD_SCRIPT = 1
@@ -49,6 +62,8 @@ STOPPING_SAFETY_MODES = {
 }
 RUNTIME_STATES = {0: "STOPPING", 1: "STOPPED", 2: "PLAYING", 3: "PAUSING", 4: "PAUSED", 5: "RESUMING"}
 RUNTIME_PLAYING = 2
+#: ur_rtde's ValueError comes from its pybind11 range checks (lookahead, gain, speeds, accelerations)
+CALL_ERRORS = (RuntimeError, ValueError)
 
 
 def _real_classes():
@@ -62,7 +77,7 @@ def _real_classes():
             ur_dashboard.dashboard_class())
 
 
-class UrRtdeRobot(RobotBackend):
+class UrRtdeRobot(UrContactMixin, RobotBackend):
     """``RobotBackend`` on a real UR (or URSim). ``classes`` replaces the ur_rtde classes (tests)."""
 
     def __init__(self, params: UrRtdeParams, classes: tuple | None = None):
@@ -73,7 +88,8 @@ class UrRtdeRobot(RobotBackend):
         self.rtde_c: Any = None
         self.rtde_r: Any = None
         self.rtde_io: Any = None
-        self.series, self.polyscope = self._controller(dashboard_cls)
+        self.kicker: WatchdogKicker | None = None
+        self.series, self.polyscope = ur_dashboard.controller_of(params, dashboard_cls, self.label)
         self.control_rate_hz = ur_dashboard.CONTROL_RATE_HZ[self.series]
         self.control_period_s = 1.0 / self.control_rate_hz
         flags = FLAG_USE_EXT_UR_CAP if params.use_ext_ur_cap else FLAG_UPLOAD_SCRIPT
@@ -90,7 +106,11 @@ class UrRtdeRobot(RobotBackend):
                    if params.use_ext_ur_cap else "is the robot on, in Remote Control (PolyScope >= 5.6) and reachable?")
             raise InfrastructureError(f"{self.label}: cannot connect via RTDE ({exc}); {how}") from None
         self._t0 = time.monotonic()
-        self.watchdog_armed = False
+        self.lock = threading.RLock()  # one ur_rtde call at a time (the kicker thread sends too)
+        self.mode = "idle"  # idle, speed, servo: how the arm was last commanded
+        self.force_params: tuple[float, float] | None = None  # damping and gain scaling sent to the controller
+        self.in_force_mode = False
+        self.tcp_offset: list[float] | None = None
         self.time_scale = 1.0  # move timeouts are stretched by this (speed_slider: scale)
         problem = self._speed_problem()
         if problem:
@@ -98,47 +118,23 @@ class UrRtdeRobot(RobotBackend):
             raise InfrastructureError(f"{self.label}: {problem}")
         if params.payload_kg is not None:
             self._ok("setPayload", self.rtde_c.setPayload, params.payload_kg, list(params.payload_cog_m))
+        self.tcp_offset = self._finite("getTCPOffset", self._do("getTCPOffset", self.rtde_c.getTCPOffset))
 
-    def _controller(self, dashboard_cls) -> tuple[str, str]:
-        """(series, PolyScope version) from the dashboard, checked against the recipe's controller and rate."""
-        p = self.p
-        version, read = "", None
-        try:
-            dash = ur_dashboard.open_dashboard(dashboard_cls, p.host, p.dashboard_port, p.dashboard_timeout_s)
-        except InfrastructureError as exc:
-            if p.controller == "auto":
-                raise InfrastructureError(f"{exc}; the control rate comes from it: name the controller "
-                                          f"(cell.robot.params.controller: cb3 or e_series) to run without") from None
-        else:
-            try:
-                read, version = ur_dashboard.controller_series(dash)
-            finally:
-                dash.disconnect()
-            if read is None and p.controller == "auto":
-                raise InfrastructureError(f"{self.label}: cannot tell CB3 from e-Series by the PolyScope version "
-                                          f"{version!r}; set cell.robot.params.controller")
-        if p.controller != "auto" and read is not None and read != p.controller:
-            raise UserInputError(f"cell.robot.params.controller: {p.controller}, but the controller at {p.host} "
-                                 f"is a {ur_dashboard.SERIES_NAME[read]} (PolyScope {version})")
-        series = read or p.controller
-        rate = ur_dashboard.CONTROL_RATE_HZ[series]
-        if p.control_rate_hz is not None and p.control_rate_hz != rate:
-            raise UserInputError(
-                f"cell.robot.params.control_rate_hz: {p.control_rate_hz} Hz, but the controller at {p.host} is a "
-                f"{ur_dashboard.SERIES_NAME[series]}{f' (PolyScope {version})' if version else ''} and runs RTDE at "
-                f"{rate} Hz: set control_rate_hz: {rate} (or leave it out) and check the recipe's timing")
-        return series, version
-
+    @property
+    def watchdog_armed(self) -> bool:
+        return self.kicker is not None
     def _speed_problem(self) -> str | None:
         """Why the pendant's speed slider forbids motion now (None: fine); sets ``time_scale``."""
         try:
-            frac = float(self.rtde_r.getTargetSpeedFraction())
+            slider = float(self.rtde_r.getTargetSpeedFraction())
+            frac = float(self.rtde_r.getSpeedScalingCombined())
         except RuntimeError as exc:
-            return f"getTargetSpeedFraction raised {exc}"
+            return f"reading the speed scaling raised {exc}"
         if frac >= 0.999:
             self.time_scale = 1.0
             return None
-        pct = f"speed slider at {frac:.0%} on the pendant"
+        pct = (f"speed slider at {slider:.0%} on the pendant" if slider < 0.999 else
+               f"speed scaled to {frac:.0%} by the controller (a safety-reduced mode)")
         if self.p.speed_slider == "refuse":
             return (f"{pct}; this recipe runs at 100 % (cell.robot.params.speed_slider: refuse): set the slider "
                     f"to 100 %, or speed_slider: scale to stretch the move timeouts")
@@ -153,10 +149,25 @@ class UrRtdeRobot(RobotBackend):
         if self.rtde_c is None:
             return
         try:
-            if not self.rtde_c.triggerProtectiveStop():
-                self.rtde_c.stopScript()
+            if not self._trigger_stop():
+                with self.lock:
+                    self.rtde_c.stopScript()
         except RuntimeError:
             pass
+
+    def _trigger_stop(self) -> bool:
+        """triggerProtectiveStop; True when the controller is then protective-stopped (ur_rtde returns False
+        after a stop that worked: it sees the stop while it waits for the script's answer)."""
+        with self.lock:
+            sent = bool(self.rtde_c.triggerProtectiveStop())
+        deadline = time.monotonic() + 0.3
+        while True:
+            with contextlib.suppress(RuntimeError):
+                if self.rtde_r.isProtectiveStopped():
+                    return True
+            if time.monotonic() > deadline:
+                return sent
+            time.sleep(0.005)
 
     def _fault(self, call: str, detail: str) -> InfrastructureError:
         self.protective_stop()
@@ -166,23 +177,31 @@ class UrRtdeRobot(RobotBackend):
         return InfrastructureError(f"{self.label}: {call} {detail}{state}; protective stop triggered")
 
     def _arm_watchdog(self) -> None:
-        if not self.watchdog_armed and self.p.watchdog_min_hz > 0:
+        if self.kicker is None and self.p.watchdog_min_hz > 0:
             self._ok("setWatchdog", self.rtde_c.setWatchdog, self.p.watchdog_min_hz)
-        self.watchdog_armed = True
-
-    def _kick(self) -> None:
-        if self.watchdog_armed and self.p.watchdog_min_hz > 0:
-            try:
-                self.rtde_c.kickWatchdog()
-            except RuntimeError as exc:
-                raise self._fault("kickWatchdog", f"raised {exc}") from None
+            self.kicker = WatchdogKicker(self.rtde_c, self.lock, self.p.watchdog_min_hz, self.control_period_s)
 
     def _do(self, call: str, fn, *args):
-        self._kick()
-        try:
-            return fn(*args)
-        except RuntimeError as exc:
-            raise self._fault(call, f"raised {exc}") from None
+        with self.lock:
+            try:
+                return fn(*args)
+            except CALL_ERRORS as exc:
+                raise self._fault(call, f"raised {exc}") from None
+            finally:
+                if self.kicker is not None:
+                    self.kicker.sent()
+
+    def _finite(self, call: str, values) -> list[float]:
+        """``values`` as floats; a non-finite value (a NaN pose) is a fault, never sent."""
+        out = [float(v) for v in values]
+        if not all(math.isfinite(v) for v in out):
+            raise self._fault(call, f"got non-finite values {out}")
+        return out
+
+    def _streaming(self, mode: str, moving: bool) -> None:
+        self.mode = mode
+        if self.kicker is not None:
+            self.kicker.streaming = moving
 
     def _ok(self, call: str, fn, *args) -> bool:
         if not self._do(call, fn, *args):
@@ -205,6 +224,8 @@ class UrRtdeRobot(RobotBackend):
         if mode in STOPPING_SAFETY_MODES:
             raise self._fault(call, f"sees {STOPPING_SAFETY_MODES[mode]} (safety mode {mode}); clear its cause, "
                               f"then `pipeline robot unlock-protective-stop` or the pendant")
+        if self.kicker is not None and self.kicker.error:
+            raise self._fault(call, self.kicker.error)
         state = int(self.rtde_r.getRuntimeState())
         if state != RUNTIME_PLAYING:
             raise self._fault(call, f"finds the control script not running (runtime state "
@@ -226,53 +247,78 @@ class UrRtdeRobot(RobotBackend):
                 self._do("stopL", self.rtde_c.stopL, 10.0)
                 limit_s = nominal_s + self.p.move_timeout_margin_s
                 raise self._fault(call, f"did not reach its target within {limit_s:.1f} s")
-            self._kick()
             self.rtde_c.waitPeriod(t)
 
     # ------------------------------------------------------------------ control
     def moveL(self, pose, speed=0.25, acceleration=1.2):
-        pose = [float(v) for v in pose]
+        pose = self._finite("moveL", pose)
         self._check_state("moveL")
+        self._end_streaming("moveL")
         dist = float(np.linalg.norm(np.subtract(pose[:3], self.getActualTCPPose()[:3])))
         self._ok("moveL", self.rtde_c.moveL, pose, speed, acceleration, True)
 
         def there():
             actual = self.rtde_r.getActualTCPPose()
             return (np.linalg.norm(np.subtract(actual[:3], pose[:3])) < self.p.position_tolerance_m
-                    and self.rtde_c.isSteady())
+                    and self._do("isSteady", self.rtde_c.isSteady))
 
         return self._follow("moveL", there, dist / max(speed, 1e-6) + speed / max(acceleration, 1e-6))
 
     def moveJ(self, q, speed=1.05, acceleration=1.4):
-        q = [float(v) for v in q]
+        q = self._finite("moveJ", q)
         self._check_state("moveJ")
+        self._end_streaming("moveJ")
         dist = float(np.max(np.abs(np.subtract(q, self.getActualQ()))))
         self._ok("moveJ", self.rtde_c.moveJ, q, speed, acceleration, True)
 
         def there():
             return (np.max(np.abs(np.subtract(self.rtde_r.getActualQ(), q))) < self.p.joint_tolerance_rad
-                    and self.rtde_c.isSteady())
+                    and self._do("isSteady", self.rtde_c.isSteady))
 
         return self._follow("moveJ", there, dist / max(speed, 1e-6) + speed / max(acceleration, 1e-6))
 
+    def _end_streaming(self, call: str) -> None:
+        """Before a move: end speed or servo mode with its own stop (the speed/servo thread would keep
+        control and the move stop the control script)."""
+        if self.mode == "speed":
+            self._ok(f"{call}: speedStop", self.rtde_c.speedStop, 10.0)
+        elif self.mode == "servo":
+            self._ok(f"{call}: servoStop", self.rtde_c.servoStop, 10.0)
+        self._streaming("idle", False)
+
     def speedL(self, xd, acceleration=0.25, time=0.0):
+        xd = self._finite("speedL", xd)
         self._check_state("speedL")
-        return self._ok("speedL", self.rtde_c.speedL, [float(v) for v in xd], acceleration, time)
+        if self.mode == "servo":
+            self._end_streaming("speedL")
+        self._streaming("speed", any(xd))
+        return self._ok("speedL", self.rtde_c.speedL, xd, acceleration, time)
 
     def speedJ(self, qd, acceleration=0.5, time=0.0):
+        qd = self._finite("speedJ", qd)
         self._check_state("speedJ")
-        return self._ok("speedJ", self.rtde_c.speedJ, [float(v) for v in qd], acceleration, time)
+        if self.mode == "servo":
+            self._end_streaming("speedJ")
+        self._streaming("speed", any(qd))
+        return self._ok("speedJ", self.rtde_c.speedJ, qd, acceleration, time)
 
     def servoL(self, pose, speed, acceleration, time, lookahead_time, gain):
+        pose = self._finite("servoL", pose)
         self._check_state("servoL")
-        return self._ok("servoL", self.rtde_c.servoL, [float(v) for v in pose], speed, acceleration, time,
-                        lookahead_time, gain)
+        if self.mode == "speed":
+            self._end_streaming("servoL")
+        self._streaming("servo", True)
+        return self._ok("servoL", self.rtde_c.servoL, pose, speed, acceleration, time, lookahead_time, gain)
 
     def stopL(self, a=10.0):
-        self._do("stopL", self.rtde_c.stopL, a)
+        """Stop whatever moves the arm: speedStop in speed mode, servoStop in servo mode, stopL otherwise."""
+        call, fn = {"speed": ("speedStop", self.rtde_c.speedStop),
+                    "servo": ("servoStop", self.rtde_c.servoStop)}.get(self.mode, ("stopL", self.rtde_c.stopL))
+        self._do(call, fn, a)
+        self._streaming("idle", False)
 
     def triggerProtectiveStop(self):
-        return bool(self._do("triggerProtectiveStop", self.rtde_c.triggerProtectiveStop))
+        return self._trigger_stop()
 
     def zeroFtSensor(self):
         return self._ok("zeroFtSensor", self.rtde_c.zeroFtSensor)
@@ -285,27 +331,7 @@ class UrRtdeRobot(RobotBackend):
         return self.rtde_c.initPeriod()
 
     def waitPeriod(self, t_cycle_start):
-        self._kick()
         self.rtde_c.waitPeriod(t_cycle_start)
-
-    # ------------------------------------------------------------------ controller-side contact primitives
-    def moveUntilContact(self, xd, direction=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), acceleration=1.2):
-        """Controller-side guarded move; the robot retracts to the contact point. True on contact."""
-        self._check_state("moveUntilContact")
-        return self._ok("moveUntilContact", self.rtde_c.moveUntilContact, [float(v) for v in xd],
-                        [float(v) for v in direction], acceleration)
-
-    def forceMode(self, task_frame, selection_vector, wrench, type, limits):  # noqa: A002 - ur_rtde name
-        """Enter force mode; damping and gain scaling from the recipe are set first."""
-        self._check_state("forceMode")
-        self._ok("forceModeSetDamping", self.rtde_c.forceModeSetDamping, self.p.force_mode_damping)
-        self._ok("forceModeSetGainScaling", self.rtde_c.forceModeSetGainScaling, self.p.force_mode_gain_scaling)
-        return self._ok("forceMode", self.rtde_c.forceMode, [float(v) for v in task_frame],
-                        [int(v) for v in selection_vector], [float(v) for v in wrench], int(type),
-                        [float(v) for v in limits])
-
-    def forceModeStop(self):
-        return self._ok("forceModeStop", self.rtde_c.forceModeStop)
 
     def teachMode(self):
         self._check_state("teachMode")
@@ -313,12 +339,14 @@ class UrRtdeRobot(RobotBackend):
 
     def endTeachMode(self):
         return self._ok("endTeachMode", self.rtde_c.endTeachMode)
-
     # ------------------------------------------------------------------ receive
     def _recv(self, call: str, fn) -> list[float]:
         if not self.rtde_r.isConnected():
             raise self._fault(call, "lost the RTDE receive connection")
-        values = [float(v) for v in self._do(call, fn)]
+        try:
+            values = [float(v) for v in fn()]
+        except CALL_ERRORS as exc:
+            raise self._fault(call, f"raised {exc}") from None
         if not all(math.isfinite(v) for v in values):
             raise self._fault(call, f"returned non-finite values {values}")
         return values
@@ -335,20 +363,6 @@ class UrRtdeRobot(RobotBackend):
     def isProtectiveStopped(self):
         return bool(self.rtde_r.isProtectiveStopped())
 
-    def getInverseKinematics(self, pose, qnear=None):
-        args = [[float(v) for v in pose]] + ([[float(v) for v in qnear]] if qnear is not None else [])
-        try:
-            q = self.rtde_c.getInverseKinematics(*args)
-        except RuntimeError as exc:
-            raise ValueError(f"{self.label}: no inverse kinematics solution for {list(pose)} ({exc})") from None
-        if not q:
-            raise ValueError(f"{self.label}: no inverse kinematics solution for {list(pose)}")
-        return [float(v) for v in q]
-
-    def getForwardKinematics(self, q):
-        return [float(v) for v in self._do("getForwardKinematics", self.rtde_c.getForwardKinematics,
-                                            [float(v) for v in q])]
-
     def robot_time_s(self):
         try:
             return float(self.rtde_r.getTimestamp())
@@ -356,6 +370,8 @@ class UrRtdeRobot(RobotBackend):
             return time.monotonic() - self._t0
 
     def close(self):
+        if self.kicker is not None:
+            self.kicker.close()
         for iface, stop in ((self.rtde_c, "stopScript"), (self.rtde_c, "disconnect"), (self.rtde_r, "disconnect"),
                             (self.rtde_io, "disconnect")):
             if iface is not None and hasattr(iface, stop):
