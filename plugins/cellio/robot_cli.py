@@ -38,28 +38,32 @@ def status(host: str, port: int, timeout_s: float) -> None:
         dash.disconnect()
 
 
-def _make(name: str, method: str, what: str) -> click.Command:
+def _make(name: str, text: str, success: str, modes: tuple[str, ...], what: str) -> click.Command:
     @_host
     @_port
     @_timeout
-    def cmd(host: str, port: int, timeout_s: float) -> None:
+    @click.option("--wait-s", type=click.FloatRange(0, 60), default=10.0, show_default=True,
+                  help="how long the robot mode may take to show the command took effect")
+    def cmd(host: str, port: int, timeout_s: float, wait_s: float) -> None:
         dash = _connect(host, port, timeout_s)
         try:
             try:
-                getattr(dash, method)()
+                reply = ur_dashboard.command(dash, text, success, modes, wait_s)
             except RuntimeError as exc:
-                raise InfrastructureError(f"UR dashboard server at {host}:{port}: {method} failed ({exc})") from None
+                raise InfrastructureError(f"UR dashboard server at {host}:{port}: {text!r} failed ({exc})") from None
+            except InfrastructureError as exc:
+                raise InfrastructureError(f"UR dashboard server at {host}:{port}: {exc}") from None
             try:
                 safety = str(dash.safetystatus()).strip()
             except RuntimeError:
                 safety = "safety status not answered"
-            click.echo(f"{name}: sent to {host}:{port} ({safety})")
+            click.echo(f"{name}: {host}:{port} answered {reply!r} ({safety})")
         finally:
             dash.disconnect()
 
-    cmd.__doc__ = f"{what[0].upper()}{what[1:]} (DashboardClient.{method})."
+    cmd.__doc__ = f"{what[0].upper()}{what[1:]} (dashboard command {text!r}, its reply checked)."
     return click.command(name)(cmd)
 
 
-for _name, (_method, _what) in ur_dashboard.COMMANDS.items():
-    robot.add_command(_make(_name, _method, _what))
+for _name, (_text, _success, _modes, _what) in ur_dashboard.COMMANDS.items():
+    robot.add_command(_make(_name, _text, _success, _modes, _what))

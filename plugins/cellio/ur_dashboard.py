@@ -13,14 +13,40 @@ Series = Literal["cb3", "e_series"]
 CONTROL_RATE_HZ: dict[str, int] = {"cb3": 125, "e_series": 500}
 SERIES_NAME = {"cb3": "CB3", "e_series": "e-Series"}
 
-#: dashboard commands offered as ``pipeline robot ...`` (subcommand -> DashboardClient method, what it does)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "power-on": ("powerOn", "power the arm on (it then idles with the brakes on)"),
-    "brake-release": ("brakeRelease", "release the brakes (the arm may move slightly)"),
-    "unlock-protective-stop": ("unlockProtectiveStop", "clear a protective stop once its cause is gone"),
-    "close-safety-popup": ("closeSafetyPopup", "close the safety pop-up on the pendant"),
-    "power-off": ("powerOff", "power the arm off"),
+#: dashboard commands offered as ``pipeline robot ...``: subcommand -> (the dashboard command, the start of the
+#: reply UR documents for success, the robot modes that show it took effect (empty: none to wait for), what)
+COMMANDS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
+    "power-on": ("power on", "Powering on", ("IDLE", "RUNNING"), "power the arm on (it then idles with the brakes on)"),
+    "brake-release": ("brake release", "Brake releasing", ("RUNNING",),
+                      "release the brakes (the arm may move slightly)"),
+    "unlock-protective-stop": ("unlock protective stop", "Protective stop releasing", (),
+                               "clear a protective stop once its cause is gone"),
+    "close-safety-popup": ("close safety popup", "closing safety popup", (), "close the safety pop-up on the pendant"),
+    "power-off": ("power off", "Powering off", ("POWER_OFF",), "power the arm off"),
 }
+
+
+def command(dash: Any, text: str, success: str, modes: tuple[str, ...], wait_s: float) -> str:
+    """Send one dashboard command and check it: the controller's reply must be the documented success, and the
+    robot mode must reach one of ``modes`` within ``wait_s``. The reply; InfrastructureError otherwise."""
+    import time
+
+    dash.send(text + "\n")
+    reply = str(dash.receive()).strip()
+    if not reply.lower().startswith(success.lower()):
+        raise InfrastructureError(f"the controller refused {text!r}: {reply!r}")
+    deadline = time.monotonic() + wait_s
+    mode = ""
+    while modes:
+        mode = str(dash.robotmode()).strip()
+        if any(mode.upper().endswith(m) for m in modes):
+            break
+        if time.monotonic() > deadline:
+            raise InfrastructureError(f"the controller accepted {text!r} ({reply!r}) but the robot mode stayed "
+                                      f"{mode!r} for {wait_s:g} s (an emergency stop pressed? the pendant in "
+                                      f"local control?)")
+        time.sleep(0.1)
+    return reply
 
 
 def dashboard_class() -> Any:

@@ -210,8 +210,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
 
     def _check_state(self, call: str) -> None:
         """Before and during motion: connection up, no stop, control script running, speed slider as the
-        recipe allows; arms the watchdog."""
-        self._arm_watchdog()
+        recipe allows; then arms the watchdog."""
         if not self.rtde_c.isConnected() or not self.rtde_r.isConnected():
             which = "control" if not self.rtde_c.isConnected() else "receive"
             raise self._fault(call, f"lost the RTDE connection ({which} interface): network, or the controller "
@@ -234,6 +233,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
         problem = self._speed_problem()
         if problem:
             raise self._fault(call, problem)
+        self._arm_watchdog()
 
     def _follow(self, call: str, done, nominal_s: float) -> bool:
         nominal_s *= self.time_scale  # the slider slows position-controlled moves (speed_slider: scale)

@@ -87,13 +87,17 @@ class Emulator:
             out["netft_http"] = getattr(self.netft, "http_port", 0)
         return out
 
-    def stats(self) -> dict[str, dict[str, int]]:
-        """Per streaming command: packages that reached the controller and commands the script read."""
+    def stats(self) -> dict[str, Any]:
+        """Per streaming command: packages that reached the controller and commands the script read (with the
+        median delay from arrival to the script's read); per other command: how often the script ran it."""
         prog = self.ctl.program or self.ctl.last_program
         if prog is None:
-            return {}
+            return {"streaming": {}, "commands": {}}
         names = set(prog.received) | set(prog.executed)
-        return {n: {"received": prog.received[n], "executed": prog.executed[n]} for n in sorted(names)}
+        streaming = {n: {"received": prog.received[n], "executed": prog.executed[n],
+                         "delay_ms_median": 1e3 * float(np.median(prog.exec_delay_s[n]))
+                         if prog.exec_delay_s.get(n) else None} for n in sorted(names)}
+        return {"streaming": streaming, "commands": dict(prog.commands)}
 
     def close(self) -> None:
         self.ctl.close()

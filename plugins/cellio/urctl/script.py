@@ -53,6 +53,7 @@ class ScriptModel:
         self.received: Counter[str] = Counter()  # streaming command packages that reached the controller
         self.executed: Counter[str] = Counter()  # ... that the script read (once each)
         self.exec_delay_s: dict[str, list[float]] = {}
+        self.commands: Counter[str] = Counter()  # the other commands, each time the script ran one
         self._pending: tuple[int, int, float] | None = None  # (seq, cmd, arrival) of the newest command package
         self._seen_seq = -1
         ctl.out_int[self.offset] = 1  # signal_ready()
@@ -158,6 +159,8 @@ class ScriptModel:
     # ------------------------------------------------------------------ commands
     def process(self, cmd: int) -> None:
         mo = self.motion
+        if cmd not in STREAMING:
+            self.commands[NAMES.get(cmd, str(cmd))] += 1
         if cmd in NEEDS_LINE and not self.has_line[cmd]:
             return  # the line is not in this controller's script: the command does nothing
         if cmd in (1, 3):
