@@ -1,53 +1,64 @@
-"""`pipeline robot ...` against the fake dashboard server (its signatures checked against ur_rtde's DashboardClient)."""
+"""`pipeline robot ...` through ur_rtde's DashboardClient against the emulated controller's dashboard server:
+each command's reply is checked, a refusal is reported (exit 3), not "sent"."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
-from cellio_helpers import FakeUr, make_fake_ur
 from click.testing import CliRunner
 
-from earphone_plugins.cellio import ur_dashboard
+from earphone_plugins.cellio.urctl.process import EmulatorProcess, loopback_for
 from pipeline_core.cli import cli
 
+pytest.importorskip("dashboard_client")
 
-@pytest.fixture
-def state(monkeypatch):
-    s = FakeUr()
-    monkeypatch.setattr(ur_dashboard, "dashboard_class", lambda: make_fake_ur(s)[3])
-    return s
+
+@pytest.fixture(scope="module")
+def emu():
+    e = EmulatorProcess("e-series", loopback_for(os.getpid() + 7))
+    yield e
+    e.close()
 
 
 def run(*args):
     return CliRunner().invoke(cli, ["robot", *args])
 
 
-def test_status_names_the_controller_and_its_rate(state):
-    state.polyscope = "URSoftware 3.15.7.106331 (Sep 10 2021)"
-    r = run("status", "--host", "10.0.0.5")
+def test_status_names_the_controller_and_its_rate(emu):
+    r = run("status", "--host", emu.host)
     assert r.exit_code == 0, r.output
-    assert "controller: CB3, RTDE at 125 Hz" in r.output and "PolyScope: URSoftware 3.15.7" in r.output
+    assert "controller: e-Series, RTDE at 500 Hz" in r.output and "PolyScope: 5.11.1.108318" in r.output
     assert "safety: Safetystatus: NORMAL" in r.output
 
 
-@pytest.mark.parametrize("sub, method", [("power-on", "powerOn"), ("brake-release", "brakeRelease"),
-                                         ("unlock-protective-stop", "unlockProtectiveStop"),
-                                         ("close-safety-popup", "closeSafetyPopup")])
-def test_each_command_calls_its_dashboard_function(state, sub, method):
-    state.protective_stopped = True
-    r = run(sub, "--host", "10.0.0.5")
-    assert r.exit_code == 0, r.output
-    assert method in state.names() and state.names()[-1] == "dashboard_disconnect"
-    assert f"{sub}: sent to 10.0.0.5:29999" in r.output
+def test_power_off_on_and_brake_release_are_answered_and_take_effect(emu):
+    for sub, reply in (("power-off", "Powering off"), ("power-on", "Powering on"),
+                       ("brake-release", "Brake releasing")):
+        r = run(sub, "--host", emu.host)
+        assert r.exit_code == 0, r.output
+        assert f"{sub}: {emu.host}:29999 answered '{reply}'" in r.output
+    assert emu.state()["robot_mode"] == 7
 
 
-def test_unlock_clears_the_protective_stop(state):
-    state.protective_stopped = True
-    r = run("unlock-protective-stop", "--host", "10.0.0.5")
-    assert "Safetystatus: NORMAL" in r.output and not state.protective_stopped
+def test_a_refused_unlock_is_reported_not_sent(emu):
+    emu.fault("protective_stop")
+    r = run("unlock-protective-stop", "--host", emu.host)
+    assert r.exit_code == 3, r.output
+    assert "Cannot unlock protective stop until 5s" in r.output
 
 
-def test_unreachable_dashboard_is_an_infrastructure_error(state):
-    state.dashboard_up = False
-    r = run("power-on", "--host", "10.0.0.9", "--port", "29998")
+def test_power_on_that_does_not_take_effect_is_reported(emu):
+    emu.fault("estop")
+    try:
+        r = run("power-on", "--host", emu.host, "--wait-s", "0.5")
+        assert r.exit_code == 3, r.output
+        assert "accepted 'power on'" in r.output and "POWER_OFF" in r.output
+    finally:
+        emu.fault("estop_release")
+
+
+def test_unreachable_dashboard_is_an_infrastructure_error():
+    r = run("power-on", "--host", "127.0.0.1", "--port", "29998", "--timeout-s", "0.5")
     assert r.exit_code == 3  # infrastructure
-    assert "UR dashboard server at 10.0.0.9:29998: cannot connect" in r.output
+    assert "UR dashboard server at 127.0.0.1:29998: cannot connect" in r.output

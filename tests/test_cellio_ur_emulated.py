@@ -32,7 +32,8 @@ def robot(emu):
     made = []
 
     def make(**kw):
-        r = UrRtdeRobot(UrRtdeParams(host=emu.host, **kw))
+        # an emulator on a loaded machine runs slower than real time: its moves may take longer than nominal
+        r = UrRtdeRobot(UrRtdeParams(host=emu.host, **{"move_timeout_margin_s": 30.0, **kw}))
         made.append(r)
         return r
 

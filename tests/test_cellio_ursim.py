@@ -1,4 +1,5 @@
-"""The ur_rtde backend against a real controller or URSim. Skipped unless EARPHONE_URSIM_HOST is set:
+"""The ur_rtde backend against a controller: the UR controller emulator (``pipeline serve ur-controller``,
+started here on a loopback address of its own), or URSim / a real controller when EARPHONE_URSIM_HOST is set:
 
     docker run --rm -it -p 5900:5900 -p 6080:6080 -p 29999:29999 -p 30001-30004:30001-30004 \\
         universalrobots/ursim_e-series
@@ -16,17 +17,26 @@ import numpy as np
 import pytest
 
 HOST = os.environ.get("EARPHONE_URSIM_HOST")
-pytestmark = pytest.mark.skipif(not HOST, reason="set EARPHONE_URSIM_HOST to run against URSim")
+pytest.importorskip("rtde_control")
 
 
-@pytest.fixture(scope="module")
-def robot():
+@pytest.fixture(scope="module", params=["e-series", "cb3"] if not HOST else ["external"])
+def robot(request):
     from earphone_plugins.cellio.params import UrRtdeParams
     from earphone_plugins.cellio.ur_robot import UrRtdeRobot
+    from earphone_plugins.cellio.urctl.process import EmulatorProcess, loopback_for
 
-    r = UrRtdeRobot(UrRtdeParams(host=HOST, watchdog_min_hz=10.0))
+    emu = None
+    if not HOST:
+        emu = EmulatorProcess(request.param, loopback_for(os.getpid() + 3 + len(request.param)))
+    # an emulator on a loaded machine runs slower than real time: its moves may take longer than nominal
+    margin = {} if HOST else {"move_timeout_margin_s": 30.0}
+    r = UrRtdeRobot(UrRtdeParams(host=HOST or emu.host, watchdog_min_hz=10.0, **margin))
     yield r
     r.close()
+    if emu is not None:
+        print("emulator log:", emu.messages())  # shown with a failure
+        emu.close()
 
 
 def test_receive_is_finite_and_not_stopped(robot):

@@ -74,8 +74,10 @@ class Controller:
         self.protective_stop_t = -1e9
         self.in_seq = 0
         self.input_times: dict[str, float] = {}
+        self.input_cycles: dict[str, int] = {}  # the controller cycle each input was last written in
         self.cycles = 0
         self.late_cycles = 0
+        self.lateness_s = 0.0  # how late the last cycle ended (0 on an idle machine)
         self.wrench_ft = np.zeros(6)  # the flange sensor's wrench (N, N·m) of the last cycle, for Net F/T
         self.publish: Any = None  # set by the RTDE server: called with outputs() once per cycle
         self._stop = threading.Event()
@@ -97,6 +99,7 @@ class Controller:
             self.in_seq += 1
             for n, v in fields.items():
                 self.input_times[n] = now
+                self.input_cycles[n] = self.cycles
                 if n == "speed_slider_fraction" and fields.get("speed_slider_mask", 0) & 1:
                     self.speed_slider = float(min(max(v, 0.0), 1.0))
                 self.inputs[n] = v
@@ -195,10 +198,12 @@ class Controller:
                 self.publish(values)
             nxt += self.period_s
             delay = nxt - time.monotonic()
+            self.lateness_s = max(0.0, -delay)
             if delay > 0:
                 time.sleep(delay)
             else:
                 self.late_cycles += 1
+                time.sleep(0.0002)  # a late cycle still lets the RTDE connections' threads read their input
                 if delay < -20 * self.period_s:
                     nxt = time.monotonic()  # hopelessly late (a loaded machine): restart the clock
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline_core import transforms as tf
 
-from .controller import Controller, ScriptError
+from .controller import RUNTIME_PLAYING, Controller, ScriptError
 from .motion import Motion
 
 STREAMING = {6: "forceMode", 9: "speedJ", 10: "speedL", 11: "servoJ", 24: "servoL", 25: "toolContact",
@@ -89,9 +89,11 @@ class ScriptModel:
     def watchdog_expired(self, now: float) -> str | None:
         if self.watchdog_hz <= 0:
             return None
-        last = self.ctl.input_times.get(self.cmd_field, 0.0)
-        if now - last > 1.0 / self.watchdog_hz:
-            return (f"RTDE watchdog: {self.cmd_field} not updated for {now - last:.3f} s (minimum "
+        # counted in controller cycles: an emulator running late on a loaded machine (fewer cycles than wall
+        # time) is not mistaken for a PC that stopped sending
+        quiet_s = (self.ctl.cycles - self.ctl.input_cycles.get(self.cmd_field, 0)) * self.ctl.period_s
+        if quiet_s > 1.0 / self.watchdog_hz:
+            return (f"RTDE watchdog: {self.cmd_field} not updated for {quiet_s:.3f} s (minimum "
                     f"{self.watchdog_hz:g} Hz): program stopped")
         return None
 
@@ -133,8 +135,8 @@ class ScriptModel:
             elif not self.executing:
                 self.executing = True
                 self.process(cmd)
-                if self.blocking is None and self.ctl.program is self:
-                    self.out_i(0, 2)
+                if self.blocking is None and self.ctl.program is self and self.ctl.runtime_state == RUNTIME_PLAYING:
+                    self.out_i(0, 2)  # a protective stop or a stop halted the script inside the command
         if self.ctl.program is self:
             self.motion.step(scale)
 
@@ -223,7 +225,7 @@ class ScriptModel:
                 self.blocking = self._wait_stop()
         elif cmd == 35:
             self.watchdog_hz = self.freg(0)
-            self.ctl.input_times[self.cmd_field] = time.monotonic()
+            self.ctl.input_cycles[self.cmd_field] = self.ctl.cycles
         elif cmd == 40:
             self.out_vec(0, tf.T_to_pose(mo.T_flange_tcp))
         elif cmd == 43:

@@ -75,6 +75,7 @@ def ur_controller(series: str, host: str, allow_remote: bool, seed: int, netft: 
     problem = bind_problem(host, allow_remote, "--allow-remote")
     if problem:
         raise UserInputError([Issue("--host", None, None, host, problem)])
+    sys.setswitchinterval(0.0005)  # the cycle thread and the connections' threads take turns within a period
     variant, robot_params, recipe_dir = None, None, None
     if recipe:
         variant, robot_params, seed, recipe_dir = _from_recipe(recipe)
