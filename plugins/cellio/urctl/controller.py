@@ -94,12 +94,13 @@ class Controller:
         return registers.offered(name, self.version[0], self.version[1])
 
     def write_inputs(self, fields: dict[str, Any], client: int) -> None:
+        cycle = self.cycles  # the cycle the package arrived in (read before waiting for the lock)
         with self.lock:
             now = time.monotonic()
             self.in_seq += 1
             for n, v in fields.items():
                 self.input_times[n] = now
-                self.input_cycles[n] = self.cycles
+                self.input_cycles[n] = cycle
                 if n == "speed_slider_fraction" and fields.get("speed_slider_mask", 0) & 1:
                     self.speed_slider = float(min(max(v, 0.0), 1.0))
                 self.inputs[n] = v
