@@ -98,14 +98,15 @@ def test_operator_loop_records_redoes_skips_and_finishes_with_the_watchdog_kicke
     assert names.count("forceModeStop") == 6  # points 1, 2 (redo), 1, 2, 3 (skip), 4 (finish)
     # the horn was tilted 4° while held: the weight's change is compensated, the contact is what is recorded
     np.testing.assert_allclose(r.wrench, [CONTACT, CONTACT], atol=1e-6)
-    # the watchdog was armed and kicked at every period the whole session long
+    # the watchdog was armed and fed the whole session long: the operator holds force mode for seconds without
+    # sending, so the backend's kicker fills the gaps (every ~25-40 ms at 10 Hz, never after a streamed command)
     assert ("setWatchdog", 10.0) in state.calls
     kicks = np.array([t for t in state.kick_times if t0 <= t <= t1])
-    assert t1 - t0 > 2.0 and len(kicks) > 500
+    assert t1 - t0 > 2.0 and len(kicks) > (t1 - t0) / 0.1
     gaps = np.diff(kicks)
-    # the 10 Hz watchdog never starves: kicks every period (ms apart); the bound on the single longest gap leaves
-    # room for a stall of a loaded shared machine (measured max 12-21 ms when idle)
-    assert np.percentile(gaps, 99.9) < 0.05 and gaps.max() < 0.25, gaps.max()
+    # the 10 Hz watchdog never starves; the bound on the single longest gap leaves room for a stall of a loaded
+    # shared machine
+    assert np.percentile(gaps, 99) < 0.1 and gaps.max() < 0.25, gaps.max()
     assert not state.protective_stopped and not guard.tripped
     text = console.file.getvalue()
     assert "READY" in text and "point 1/4" in text and "window 4.0 .. 6.0 N" in text
