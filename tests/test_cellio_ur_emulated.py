@@ -180,3 +180,4 @@ def test_cb3_move_until_contact_runs_on_the_pc_and_finds_no_contact_in_free_air(
                 r.forceMode(r.getActualTCPPose(), [0, 0, 1, 0, 0, 0], [0.0] * 6, 2, [0.01] * 6)
         finally:
             r.close()
+

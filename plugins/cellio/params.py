@@ -228,3 +228,5 @@ class UrRtdeParams(StrictModel):
     contact_force_n: float = Field(10.0, gt=0, le=200, description="CB3 moveUntilContact (run by the PC on the "
                                    "controller's wrench estimate): contact above this force against the motion")
     contact_timeout_s: float = Field(10.0, gt=0, le=120, description="moveUntilContact gives up after this")
+    data_timeout_s: float = Field(0.3, gt=0, le=5, description="the controller's data packages stopping this "
+                                  "long before a motion call is a lost connection (checked on the timestamp)")

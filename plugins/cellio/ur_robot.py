@@ -1,30 +1,22 @@
 """UR robot through ur_rtde: RTDEControlInterface, RTDEReceiveInterface, RTDEIOInterface.
 
 * Every call that reports failure (False, an exception, ``ValueError`` from ur_rtde's range checks, a
-  non-finite pose, a lost connection, a protective or emergency stop seen afterwards) ends in
-  ``triggerProtectiveStop`` and an InfrastructureError naming the robot and the call.
-* The controller watchdog (``setWatchdog``) is armed with the first motion command (the scanner and matcher
-  stages run seconds before the arm moves). Commands feed it while the PC streams; between commands a
-  kicker thread feeds it only while the arm is not streaming motion and no command went out for three
-  controller cycles, so a kick never replaces an unread streaming command (ur_watchdog.py). Blocking
-  controller calls longer than the watchdog period (moveUntilContact) relax it for their duration.
+  non-finite pose, a stop seen afterwards) ends in ``triggerProtectiveStop`` and an InfrastructureError naming
+  the robot and the call; a controller whose data stopped (``data_timeout_s``) is a lost connection.
+* The watchdog (``setWatchdog``) is armed with the first motion command. Commands feed it while the PC
+  streams; a kicker thread feeds the idle gaps only, never while the arm streams motion, so a kick never
+  replaces an unread streaming command (ur_watchdog.py). Blocking calls longer than the watchdog period
+  (moveUntilContact) relax it for their duration.
 * Moves are sent asynchronously and followed here (target reached within tolerance, protective stop,
-  timeout from distance / speed).
-* Speed and servo modes end with ``speedStop`` / ``servoStop`` (``stopL`` ends only a move: the speed thread
-  would keep control of the arm and the next move stop the control script).
-* Contact phases map to the controller's own primitives: :meth:`moveUntilContact`, and :meth:`forceMode`
-  with damping and gain scaling set *before* entering it (once, not with every call). On CB3 ur_rtde strips
-  both moveUntilContact and forceModeSetGainScaling from its script: moveUntilContact runs here as a speedL
-  loop on the controller's wrench estimate, and a gain scaling other than 1 is refused.
-* Kinematics: FK with the controller's TCP offset passed explicitly (read at connect); IK asks
-  ``getInverseKinematicsHasSolution`` first (an IK without solution is a runtime error that stops the
-  control script).
+  timeout from distance / speed). Speed and servo modes end with ``speedStop`` / ``servoStop`` (``stopL``
+  ends only a move: the speed thread would keep control and the next move stop the control script).
+* Contact primitives and kinematics: ur_contact.py (CB3's stripped moveUntilContact and gain scaling, force
+  mode parameters sent once, FK with the TCP offset passed, IK asking for a solution first).
 * The control rate is the controller's (CB3 125 Hz, e-Series 500 Hz, from the dashboard's PolyScope
   version or the recipe's ``controller``); a recipe written for another rate is refused.
-* Before every motion: the RTDE connection, the safety mode (protective stop, safeguard stop, emergency
-  stop, each with its own message), the runtime state (the control script still running) and the combined
-  speed scaling (the pendant's slider times a safety-reduced mode; refused below 100 %, or move timeouts
-  scaled: ``speed_slider``).
+* Before every motion: the RTDE connection, the safety mode (each stop with its own message), the runtime
+  state (the control script still running) and the combined speed scaling (the pendant's slider times a
+  safety-reduced mode; refused below 100 %, or move timeouts scaled: ``speed_slider``).
 """
 
 from __future__ import annotations
@@ -89,6 +81,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
         self.rtde_r: Any = None
         self.rtde_io: Any = None
         self.kicker: WatchdogKicker | None = None
+        self.lost = False  # the controller stopped answering: no more calls into ur_rtde's control interface
         self.series, self.polyscope = ur_dashboard.controller_of(params, dashboard_cls, self.label)
         self.control_rate_hz = ur_dashboard.CONTROL_RATE_HZ[self.series]
         self.control_period_s = 1.0 / self.control_rate_hz
@@ -107,6 +100,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
             raise InfrastructureError(f"{self.label}: cannot connect via RTDE ({exc}); {how}") from None
         self._t0 = time.monotonic()
         self.lock = threading.RLock()  # one ur_rtde call at a time (the kicker thread sends too)
+        self._stamp = (-1.0, time.monotonic())  # the controller's last timestamp and when it changed
         self.mode = "idle"  # idle, speed, servo: how the arm was last commanded
         self.force_params: tuple[float, float] | None = None  # damping and gain scaling sent to the controller
         self.in_force_mode = False
@@ -146,7 +140,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
     # ------------------------------------------------------------------ fault handling
     def protective_stop(self) -> None:
         """Best effort: a protective stop through RTDE, else stop the control script."""
-        if self.rtde_c is None:
+        if self.rtde_c is None or self.lost:
             return
         try:
             if not self._trigger_stop():
@@ -169,12 +163,34 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
                 return sent
             time.sleep(0.005)
 
-    def _fault(self, call: str, detail: str) -> InfrastructureError:
-        self.protective_stop()
+    def _fault(self, call: str, detail: str, lost: bool = False) -> InfrastructureError:
+        """The error ending the run, after a protective stop (none with ``lost``: nothing answers, and ur_rtde
+        would block in its reconnect loop)."""
+        if lost:
+            self.lost = True
+        else:
+            self.protective_stop()
         state = ""
         with contextlib.suppress(RuntimeError, AttributeError):  # best effort: the fault is reported anyway
-            state = f" (robot mode {self.rtde_r.getRobotMode()}, safety mode {self.rtde_r.getSafetyMode()})"
-        return InfrastructureError(f"{self.label}: {call} {detail}{state}; protective stop triggered")
+            mode = int(self.rtde_r.getSafetyMode())
+            why = f": {STOPPING_SAFETY_MODES[mode]}" if mode in STOPPING_SAFETY_MODES else ""
+            state = f" (robot mode {self.rtde_r.getRobotMode()}, safety mode {mode}{why})"
+        end = "the controller does not answer: it stops on its watchdog" if lost else "protective stop triggered"
+        return InfrastructureError(f"{self.label}: {call} {detail}{state}; {end}")
+
+    def _check_alive(self, call: str) -> None:
+        """The controller's data packages still arrive (a killed controller or a cut cable shows first as a
+        timestamp that stops; ur_rtde notices seconds later, inside a call that then blocks)."""
+        try:
+            stamp = float(self.rtde_r.getTimestamp())
+        except (RuntimeError, AttributeError):
+            return
+        now = time.monotonic()
+        if stamp != self._stamp[0]:
+            self._stamp = (stamp, now)
+        elif now - self._stamp[1] > self.p.data_timeout_s:
+            raise self._fault(call, f"lost the RTDE connection: no data from the controller for "
+                              f"{now - self._stamp[1]:.2f} s (network, or the controller went down)", lost=True)
 
     def _arm_watchdog(self) -> None:
         if self.kicker is None and self.p.watchdog_min_hz > 0:
@@ -211,6 +227,7 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
     def _check_state(self, call: str) -> None:
         """Before and during motion: connection up, no stop, control script running, speed slider as the
         recipe allows; then arms the watchdog."""
+        self._check_alive(call)
         if not self.rtde_c.isConnected() or not self.rtde_r.isConnected():
             which = "control" if not self.rtde_c.isConnected() else "receive"
             raise self._fault(call, f"lost the RTDE connection ({which} interface): network, or the controller "
@@ -372,8 +389,10 @@ class UrRtdeRobot(UrContactMixin, RobotBackend):
     def close(self):
         if self.kicker is not None:
             self.kicker.close()
-        for iface, stop in ((self.rtde_c, "stopScript"), (self.rtde_c, "disconnect"), (self.rtde_r, "disconnect"),
-                            (self.rtde_io, "disconnect")):
+        todo = [(self.rtde_r, "disconnect")] if self.lost else [
+            (self.rtde_c, "stopScript"), (self.rtde_c, "disconnect"), (self.rtde_r, "disconnect"),
+            (self.rtde_io, "disconnect")]
+        for iface, stop in todo:
             if iface is not None and hasattr(iface, stop):
                 with contextlib.suppress(RuntimeError):  # closing: a dead link has nothing left to stop
                     getattr(iface, stop)()
