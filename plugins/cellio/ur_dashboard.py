@@ -6,21 +6,47 @@ from __future__ import annotations
 import re
 from typing import Any, Literal
 
-from pipeline_core.errors import InfrastructureError
+from pipeline_core.errors import InfrastructureError, UserInputError
 
 Series = Literal["cb3", "e_series"]
 #: RTDE control rate of each controller generation (Hz): the rate its control script runs at
 CONTROL_RATE_HZ: dict[str, int] = {"cb3": 125, "e_series": 500}
 SERIES_NAME = {"cb3": "CB3", "e_series": "e-Series"}
 
-#: dashboard commands offered as ``pipeline robot ...`` (subcommand -> DashboardClient method, what it does)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "power-on": ("powerOn", "power the arm on (it then idles with the brakes on)"),
-    "brake-release": ("brakeRelease", "release the brakes (the arm may move slightly)"),
-    "unlock-protective-stop": ("unlockProtectiveStop", "clear a protective stop once its cause is gone"),
-    "close-safety-popup": ("closeSafetyPopup", "close the safety pop-up on the pendant"),
-    "power-off": ("powerOff", "power the arm off"),
+#: dashboard commands offered as ``pipeline robot ...``: subcommand -> (the dashboard command, the start of the
+#: reply UR documents for success, the robot modes that show it took effect (empty: none to wait for), what)
+COMMANDS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
+    "power-on": ("power on", "Powering on", ("IDLE", "RUNNING"), "power the arm on (it then idles with the brakes on)"),
+    "brake-release": ("brake release", "Brake releasing", ("RUNNING",),
+                      "release the brakes (the arm may move slightly)"),
+    "unlock-protective-stop": ("unlock protective stop", "Protective stop releasing", (),
+                               "clear a protective stop once its cause is gone"),
+    "close-safety-popup": ("close safety popup", "closing safety popup", (), "close the safety pop-up on the pendant"),
+    "power-off": ("power off", "Powering off", ("POWER_OFF",), "power the arm off"),
 }
+
+
+def command(dash: Any, text: str, success: str, modes: tuple[str, ...], wait_s: float) -> str:
+    """Send one dashboard command and check it: the controller's reply must be the documented success, and the
+    robot mode must reach one of ``modes`` within ``wait_s``. The reply; InfrastructureError otherwise."""
+    import time
+
+    dash.send(text + "\n")
+    reply = str(dash.receive()).strip()
+    if not reply.lower().startswith(success.lower()):
+        raise InfrastructureError(f"the controller refused {text!r}: {reply!r}")
+    deadline = time.monotonic() + wait_s
+    mode = ""
+    while modes:
+        mode = str(dash.robotmode()).strip()
+        if any(mode.upper().endswith(m) for m in modes):
+            break
+        if time.monotonic() > deadline:
+            raise InfrastructureError(f"the controller accepted {text!r} ({reply!r}) but the robot mode stayed "
+                                      f"{mode!r} for {wait_s:g} s (an emergency stop pressed? the pendant in "
+                                      f"local control?)")
+        time.sleep(0.1)
+    return reply
 
 
 def dashboard_class() -> Any:
@@ -81,3 +107,33 @@ def status_lines(dash: Any) -> list[tuple[str, str]]:
     out.insert(1, ("controller", f"{SERIES_NAME[series]}, RTDE at {CONTROL_RATE_HZ[series]} Hz" if series
                    else "unknown (set cell.robot.params.controller)"))
     return out
+
+
+def controller_of(p: Any, dashboard_cls: Any, label: str) -> tuple[str, str]:
+    """(series, PolyScope version) from the dashboard, checked against the recipe's controller and rate."""
+    version, read = "", None
+    try:
+        dash = open_dashboard(dashboard_cls, p.host, p.dashboard_port, p.dashboard_timeout_s)
+    except InfrastructureError as exc:
+        if p.controller == "auto":
+            raise InfrastructureError(f"{exc}; the control rate comes from it: name the controller "
+                                      f"(cell.robot.params.controller: cb3 or e_series) to run without") from None
+    else:
+        try:
+            read, version = controller_series(dash)
+        finally:
+            dash.disconnect()
+        if read is None and p.controller == "auto":
+            raise InfrastructureError(f"{label}: cannot tell CB3 from e-Series by the PolyScope version "
+                                      f"{version!r}; set cell.robot.params.controller")
+    if p.controller != "auto" and read is not None and read != p.controller:
+        raise UserInputError(f"cell.robot.params.controller: {p.controller}, but the controller at {p.host} "
+                             f"is a {SERIES_NAME[read]} (PolyScope {version})")
+    series = read or p.controller
+    rate = CONTROL_RATE_HZ[series]
+    if p.control_rate_hz is not None and p.control_rate_hz != rate:
+        raise UserInputError(
+            f"cell.robot.params.control_rate_hz: {p.control_rate_hz} Hz, but the controller at {p.host} is a "
+            f"{SERIES_NAME[series]}{f' (PolyScope {version})' if version else ''} and runs RTDE at "
+            f"{rate} Hz: set control_rate_hz: {rate} (or leave it out) and check the recipe's timing")
+    return series, version
