@@ -18,6 +18,11 @@ import yaml
 
 from earphone_plugins.cellio.link import ModbusPlcLink
 from earphone_plugins.cellio.params import LinkTiming
+
+#: `serve sim-cell` is a process of its own: on a loaded machine its replies may come later than the link's
+#: dead-peer budget (0.5 s, tested in test_cellio_faults.py). What these tests check is the command, so their
+#: link waits up to 2 s per request (built past the budget's validator on purpose).
+PATIENT = LinkTiming.model_construct(**{**LinkTiming().model_dump(), "timeout_s": 1.0, "retries": 1})
 from earphone_plugins.cellio.regmap import RegisterMap
 
 PIPELINE = str(Path(sys.executable).with_name("pipeline"))
@@ -73,7 +78,7 @@ def test_serve_sim_cell_runs_a_cycle_and_stops_on_ctrl_c():
     try:
         assert len(ports) == 3, lines
         keys = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
-        link = ModbusPlcLink({k: ("127.0.0.1", ports[v], 1) for k, v in keys.items()}, RegisterMap(), LinkTiming())
+        link = ModbusPlcLink({k: ("127.0.0.1", ports[v], 1) for k, v in keys.items()}, RegisterMap(), PATIENT)
         try:
             job = link.wait_for_brace(2.0)
             link.run_scan_axis(job, 2.0)
@@ -121,7 +126,7 @@ def test_serve_sim_cell_takes_the_register_map_from_a_recipe(tmp_path):
         assert "unit 3" in lines[0]
         assert "addressing base 1, poses float32 (little word order)" in lines[-1]
         keys = {"master": "master PLC", "slave": "slave PLC", "robot": "robot Modbus server"}
-        link = ModbusPlcLink({k: ("127.0.0.1", ports[v], 3) for k, v in keys.items()}, regmap, LinkTiming())
+        link = ModbusPlcLink({k: ("127.0.0.1", ports[v], 3) for k, v in keys.items()}, regmap, PATIENT)
         try:
             job = link.wait_for_brace(3.0)
             link.run_scan_axis(job, 2.0)
