@@ -18,14 +18,14 @@ import yaml
 
 from earphone_plugins.cellio.link import ModbusPlcLink
 from earphone_plugins.cellio.params import LinkTiming
+from earphone_plugins.cellio.regmap import RegisterMap
+
+PIPELINE = str(Path(sys.executable).with_name("pipeline"))
 
 #: `serve sim-cell` is a process of its own: on a loaded machine its replies may come later than the link's
 #: dead-peer budget (0.5 s, tested in test_cellio_faults.py). What these tests check is the command, so their
 #: link waits up to 2 s per request (built past the budget's validator on purpose).
 PATIENT = LinkTiming.model_construct(**{**LinkTiming().model_dump(), "timeout_s": 1.0, "retries": 1})
-from earphone_plugins.cellio.regmap import RegisterMap
-
-PIPELINE = str(Path(sys.executable).with_name("pipeline"))
 
 
 def _start(*args, timeout_s: float = 20.0):
