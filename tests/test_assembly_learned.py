@@ -21,7 +21,7 @@ from earphone_plugins.assembly.control_loop import ControlLoop
 from earphone_plugins.assembly.fusion import FusionLimits, GateLimits, combine_predictions, fuse_theta, gate_theta
 from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.primitives import pose_above
-from earphone_plugins.learning.teach import TeachParams
+from earphone_plugins.learning.teach_params import TeachParams
 from earphone_plugins.learning.teach_phase2 import teach_phase2
 
 HOLE_XY_M = np.array([0.01, -0.02])

@@ -251,7 +251,7 @@ def test_a_plugins_strategy_and_a_built_in_one_validate_their_blocks_alike(tmp_p
 
 
 def test_the_taught_contact_is_one_model_for_teach_and_the_executor():
-    from earphone_plugins.learning.teach import TeachParams
+    from earphone_plugins.learning.teach_params import TeachParams
     from earphone_plugins.parts.probe import ProbeParams
 
     ex, te = SixPhaseParams().probe, TeachParams().probe

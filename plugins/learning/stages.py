@@ -1,6 +1,6 @@
 """Regressor stages, one per registered method: publish ``theta_model`` from a model file made by
 ``pipeline train`` (``model:``), or fit the method on a taught CSV when the stage runs (``data:``,
-with the method's training parameters beside it)."""
+with the method's training parameters beside it). :func:`register_stages` registers them."""
 
 from __future__ import annotations
 
@@ -11,8 +11,11 @@ from pydantic import Field, model_validator
 from pipeline_core.inputfiles import FileRef
 from pipeline_core.variant import StrictModel
 
+from .contract import Method
+from .registry import THETA_METHODS
+
 if TYPE_CHECKING:
-    from .registry import Method
+    from pipeline_core.registry import Register
 
 
 ModelFile = Annotated[str, FileRef("model")]  # paths the recipe validation checks
@@ -127,3 +130,16 @@ def stage_factory(method: Method):
 
     factory.__name__ = f"{method.name}_stage"
     return factory
+
+
+def register_stages(register: Register) -> None:
+    """One regressor stage per θ method of ``register``'s plugin manager (its table ``THETA_METHODS``), each
+    under the provider of its method (``pipeline plugins`` names it)."""
+    asked = register.provider
+    try:
+        for m in register.table(THETA_METHODS).values():
+            register.provider = m.provider
+            register.stage("regressor", m.name, factory=stage_factory(m), params=stage_params(m),
+                           produces={"theta_model"}, description=m.description)
+    finally:
+        register.provider = asked

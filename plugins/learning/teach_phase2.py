@@ -1,4 +1,4 @@
-"""``pipeline teach --teach protocol=phase2``: teach the probes phase II makes (issue 14, decision 5).
+"""``pipeline teach --teach protocol=phase2``: teach the probes phase II makes.
 
 The scripted press of :mod:`.teach` records one tilted press per point; phase II of ``probe.mode: learned``
 instead lands the horn flat on the rim (phase I) and makes two short tilts whose sides follow from what it
@@ -32,7 +32,8 @@ from scipy.spatial.transform import Rotation
 
 from pipeline_core.errors import UserInputError
 
-from .teach import TeachParams, TeachResult, _tick, theta_prime_deg
+from .teach import TeachResult, _tick, theta_prime_deg
+from .teach_params import TeachParams
 
 MM = 1e-3
 
@@ -45,7 +46,7 @@ def phase2_tool_R(p: TeachParams) -> Rotation:
 def lift_off(phases, z_m: float, speed_mm_s: float = 5.0) -> None:
     """Up off the face to ``z_m`` (task frame) at ``speed_mm_s``, compliant across: a horn caught on the hole's
     edge lets go of its lateral force gradually (a position-held lift released 30 N at once, a force_rate trip)."""
-    from earphone_plugins.assembly.primitives import XY
+    from earphone_plugins.assembly.teaching import XY
 
     m, loop = phases.m, phases.loop
     up = m.force_mode(np.array([0, 0, speed_mm_s * MM, 0, 0, 0]), np.zeros(6), XY)
@@ -56,12 +57,11 @@ def lift_off(phases, z_m: float, speed_mm_s: float = 5.0) -> None:
 
 def teach_phase2(phases, T_base_H: np.ndarray, p: TeachParams, hole_depth_mm: float, *,
                  progress: Callable[[int, int], None] | None = None) -> tuple[TeachResult, list[dict]]:
-    """Teach ``p.n_points`` phase II probes with ``phases`` (an :class:`earphone_plugins.assembly.phases.Phases`
-    on the cell's guarded control loop, with the recipe's executor parameters). Returns the result (rows:
-    one per probe wrench) and, per taught point, its record (``point``, ``phi_deg``, ``theta_deg``, the
-    ``probes`` list, phase I's ``cop_offset_mm``, the contact estimate)."""
-    from earphone_plugins.assembly.control_loop import make_pose, pose_R
-    from earphone_plugins.assembly.primitives import PhaseError, pose_above
+    """Teach ``p.n_points`` phase II probes with ``phases``, the executor's phases on the cell's guarded control
+    loop with the recipe's executor parameters (``earphone_plugins.assembly.teaching.executor_phases``).
+    Returns the result (rows: one per probe wrench) and, per taught point, its record (``point``, ``phi_deg``,
+    ``theta_deg``, the ``probes`` list, phase I's ``cop_offset_mm``, the contact estimate)."""
+    from earphone_plugins.assembly.teaching import PhaseError, make_pose, pose_above, pose_R
 
     loop, ep = phases.loop, phases.p
     key = ep.probe.mode
