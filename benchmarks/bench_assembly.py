@@ -39,7 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pipeline_core.artifacts import Match, PartPoses
-from pipeline_core.engine import BackendContext, RunContext
+from pipeline_core.context import BackendContext, RunContext
 from pipeline_core.errors import InfrastructureError, SafetyStop, StageFailed
 from pipeline_core.interfaces import ForceTorqueSensor
 from pipeline_core.plugins import get_plugins
@@ -330,7 +330,7 @@ def main(argv=None) -> dict:
         probe_compare.print_table(cand, base, name, " ".join(baseline))
         out["probe_compare"] = {"candidate": cand, "baseline": base, "baseline_overrides": baseline}
     if a.json:
-        from pipeline_core.engine import write_atomic
+        from pipeline_core.files import write_atomic
 
         write_atomic(a.json, json.dumps(out, indent=1, default=str))
     return out

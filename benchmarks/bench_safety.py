@@ -50,7 +50,7 @@ class _Injecting:
 def reaction_cycles(fault: str, at_cycle: int = 50, seed: int = 0) -> int:
     from earphone_plugins.safety.guard import GuardParams, WrenchGuard
     from earphone_plugins.sim.cell import make_cell
-    from pipeline_core.engine import RunState
+    from pipeline_core.context import RunState
     from pipeline_core.errors import SafetyStop
 
     cell = make_cell(seed)
@@ -86,7 +86,7 @@ def reaction_cycles(fault: str, at_cycle: int = 50, seed: int = 0) -> int:
 def check_cost_us(n: int) -> tuple[float, float]:
     from earphone_plugins.safety.guard import GuardParams, WrenchGuard
     from earphone_plugins.sim.cell import make_cell
-    from pipeline_core.engine import RunState
+    from pipeline_core.context import RunState
 
     cell = make_cell(1)
     try:

@@ -45,6 +45,6 @@ def print_table(figs: list[Figure], title: str = "benchmarks") -> None:
 
 
 def write_json(figs: list[Figure], path: str | Path) -> None:
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     write_atomic(Path(path), json.dumps([asdict(f) | {"gain": f.gain} for f in figs], indent=2) + "\n")

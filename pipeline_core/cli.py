@@ -298,7 +298,7 @@ def _print_rows(title: str, cols: tuple[str, ...], rows: list[tuple[str, ...]], 
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="write the JSON Schema to a file")
 def schema(markdown: str | None, out: str | None) -> None:
     """Print the JSON Schema of recipes, including every installed plugin's parameters."""
-    from .engine import write_atomic
+    from .files import write_atomic
     from .schema import recipe_json_schema, recipe_markdown
 
     reg = get_plugins().registry

@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
-import math
-import os
-import tempfile
 import time
 from collections.abc import Callable, Collection, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-import numpy as np
-
-from . import __version__
 from .artifacts import StageArtifacts
+from .context import BackendContext, RunContext, RunState
 from .errors import (
     EXIT_FAILED,
     EXIT_OK,
@@ -29,167 +23,13 @@ from .errors import (
     StageFailed,
     UserInputError,
 )
-from .interfaces import SafetyGuard
-from .live import LiveBus
+from .files import write_atomic
 from .plugins import Plugins
 from .recipe import LoadedRecipe
-from .registry import StageInfo
+from .report import REPORT_SCHEMA_VERSION, build_report, finite
 
-#: 2: ``metrics`` added; ``theta_deg`` and ``max_abs_wrench`` are written by the phase executor's plugin.
-#: Line runs (a ``line:`` block) add ``cycles`` (one entry per brace) and the line plugin's ``line`` object.
-REPORT_SCHEMA_VERSION = 2
-
-
-def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-@dataclass
-class BackendContext:
-    """Handed to backend factories. ``shared`` lets several backends use one resource
-    (the simulated cell's MuJoCo world); ``exit_stack`` closes what they open."""
-
-    seed: int
-    recipe_dir: Path
-    variant: Any
-    exit_stack: contextlib.ExitStack
-    backend_params: dict[str, Any] = field(default_factory=dict)
-    #: the recipe's ``line:`` block (line mode: a stream of braces), or None
-    line: Any = None
-    _shared: dict[str, Any] = field(default_factory=dict)
-
-    def lookup(self, key: str) -> Any:
-        """The shared resource under ``key`` if some backend created it, else None (nothing is created)."""
-        return self._shared.get(key)
-
-    def shared(self, key: str, factory: Callable[[], Any]) -> Any:
-        """Return the resource under ``key``, creating it with ``factory()`` the first time.
-        A resource with ``close()`` is closed when the run ends."""
-        if key not in self._shared:
-            obj = factory()
-            if hasattr(obj, "close"):
-                self.exit_stack.callback(obj.close)
-            self._shared[key] = obj
-        return self._shared[key]
-
-
-@dataclass
-class RunState:
-    """What the run found, domain-free: outcome, the cycle's robot-time span, phases, safety events,
-    declared metrics (``report_metric``) and each plugin's own report section (``extra``)."""
-
-    success: bool | None = None
-    failure: str | None = None
-    cycle_start_s: float | None = None
-    cycle_end_s: float | None = None
-    phases: list[dict[str, Any]] = field(default_factory=list)
-    safety_events: list[dict[str, Any]] = field(default_factory=list)
-    metrics: dict[str, float | None] = field(default_factory=dict)
-    extra: dict[str, Any] = field(default_factory=dict)
-    #: this cycle's stage rows (name, kind, plugin, wall_s[, error])
-    stages: list[dict[str, Any]] = field(default_factory=list)
-    #: the brace this cycle worked on (line mode; 0 otherwise)
-    cycle_index: int = 0
-
-
-@dataclass
-class RunContext:
-    """What a stage sees: recipe, backends, guard, artifacts, output folder, run state.
-
-    While a stage runs, ``artifacts`` is a :class:`~pipeline_core.artifacts.StageArtifacts` view holding
-    exactly what that stage declared; between stages and in hooks it is a read-only view of them all."""
-
-    loaded: LoadedRecipe
-    out_dir: Path
-    seed: int
-    backends: dict[str, Any]
-    artifacts: Any = field(default_factory=dict)
-    guard: SafetyGuard | None = None
-    state: RunState = field(default_factory=RunState)
-    stage: StageInfo | None = None
-    #: False when no person will look at this run folder (a sweep trial whose folder is removed): hooks skip
-    #: what is drawn for people (plots, report.html, recordings); report.json and the metrics are unchanged
-    human_report: bool = True
-    #: line mode: the brace this cycle works on (``line.first_brace`` + i); 0 without a ``line:`` block
-    cycle_index: int = 0
-    #: the finished cycles' states, in order (``state`` is the current one's)
-    cycles: list[RunState] = field(default_factory=list)
-    #: live events for watchers (:mod:`pipeline_core.live`)
-    live: LiveBus = field(default_factory=LiveBus)
-    #: options of the run from the command line (e.g. ``{"dashboard": "127.0.0.1:8050"}``), read-only
-    run_options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
-
-    @property
-    def recipe(self) -> Any:
-        return self.loaded.recipe
-
-    @property
-    def variant(self) -> Any:
-        return self.loaded.recipe.variant
-
-    @property
-    def robot(self) -> Any:
-        return self.backends.get("robot")
-
-    @property
-    def ft_sensor(self) -> Any:
-        return self.backends.get("ft_sensor")
-
-    @property
-    def line_scanner(self) -> Any:
-        return self.backends.get("line_scanner")
-
-    @property
-    def plc(self) -> Any:
-        return self.backends.get("plc")
-
-    def rng(self, stream: str) -> np.random.Generator:
-        """A generator seeded from the run seed and ``stream``: same seed, same run."""
-        digest = int.from_bytes(hashlib.blake2b(stream.encode(), digest_size=8).digest(), "little")
-        return np.random.default_rng([self.seed, digest])
-
-    def robot_time_s(self) -> float | None:
-        robot = self.robot
-        if robot is None:
-            return None
-        try:
-            return float(robot.robot_time_s())
-        except NotImplementedError:
-            return None
-
-    def record_phase(self, name: str, start_s: float, end_s: float, **info: Any) -> None:
-        """Record a phase in robot time (seconds)."""
-        self.state.phases.append({"name": name, "start_s": float(start_s), "end_s": float(end_s), **info})
-
-    def report_metric(self, name: str, value: float | None) -> None:
-        """Report a declared figure. Inside a stage the name must be one the stage declares; from a hook,
-        one that a stage or backend of this recipe declares. ``None`` means "not measured"."""
-        if self.stage is not None:
-            allowed = {m.name for m in self.stage.metrics}
-            who = f"stage {self.stage.instance_name or self.stage.name!r} ({self.stage.kind}/{self.stage.name})"
-        else:
-            allowed = set(self.loaded.metrics) if self.loaded is not None else set()
-            who = "this recipe's stages and backends"
-        if name not in allowed:
-            raise ArtifactAccessError(f"metric {name!r} is not declared by {who} "
-                                      f"(declared: {', '.join(sorted(allowed)) or 'none'})")
-        v = None if value is None else float(value)
-        self.state.metrics[name] = v if v is None or math.isfinite(v) else None
+#: the context types are in :mod:`pipeline_core.context`; reached from here too
+__all__ = ["REPORT_SCHEMA_VERSION", "BackendContext", "Engine", "RunContext", "RunState", "write_atomic"]
 
 
 class _Silent:
@@ -200,20 +40,6 @@ class _Silent:
 
 
 _NO_HOOKS: Any = _Silent()
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, np.generic):
-        return _finite(x.item())
-    if isinstance(x, np.ndarray):
-        return _finite(x.tolist())
-    return x
 
 
 class Engine:
@@ -266,9 +92,8 @@ class Engine:
             with contextlib.ExitStack() as stack:
                 backends = self.build_backends(stack)
                 ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
-                                 human_report=self.human_report, run_options=self.run_options,
-                                 cycle_index=first)
-                ctx.state.cycle_index = first
+                                 state=RunState(cycle_index=first), human_report=self.human_report,
+                                 run_options=self.run_options)
                 if recipe.guard is not None:
                     ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
                     ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
@@ -278,25 +103,16 @@ class Engine:
                     if i:
                         ctx.cycles.append(ctx.state)
                         ctx.state = RunState(cycle_index=first + i)
-                        ctx.cycle_index = first + i
                     failed = self._run_cycle(ctx, line is not None)
                     if failed is not None and (isinstance(failed, SafetyStop) or line is None
                                                or line.on_failure == "stop"):
                         raise failed
                 if ctx.state.success is None:
                     ctx.state.success = True
-        except StageFailed as exc:
+        except (StageFailed, SafetyStop) as exc:
             error, code = exc, EXIT_FAILED
             if ctx:
-                ctx.state.success = False
-                ctx.state.failure = exc.reason
-        except SafetyStop as exc:
-            error, code = exc, EXIT_FAILED
-            if ctx:
-                ctx.state.success = False
-                ctx.state.failure = str(exc)
-                if exc.event not in ctx.state.safety_events:
-                    ctx.state.safety_events.append(exc.event)
+                ctx.state.record_failure(exc)
         except UserInputError:
             raise  # bad input found mid-run (a data file): exit 2, no report written
         except PipelineError as exc:
@@ -307,12 +123,12 @@ class Engine:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
                 code = EXIT_FAILED
-        report = self._report(ctx, error, time.perf_counter() - t_run)
+        report = build_report(self.loaded, self.seed, ctx, error, time.perf_counter() - t_run)
         if ctx is not None:
             ctx.stage = None
             ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
             hook.pipeline_run_end(context=ctx, report=report)
-        write_atomic(self.out_dir / "report.json", json.dumps(_finite(report), indent=2, sort_keys=False) + "\n")
+        write_atomic(self.out_dir / "report.json", json.dumps(finite(report), indent=2, sort_keys=False) + "\n")
         return code, report
 
     def _run_cycle(self, ctx: RunContext, line_mode: bool) -> StageFailed | SafetyStop | None:
@@ -330,12 +146,8 @@ class Engine:
             self._cycle_end(ctx, exc)
             if not line_mode:
                 raise
-            st = ctx.state
-            st.success = False
-            st.failure = exc.reason if isinstance(exc, StageFailed) else str(exc)
-            if isinstance(exc, SafetyStop) and exc.event not in st.safety_events:
-                st.safety_events.append(exc.event)
-            ctx.live.publish("cycle_end", brace=ctx.cycle_index, success=False, failure=st.failure)
+            ctx.state.record_failure(exc)
+            ctx.live.publish("cycle_end", brace=ctx.cycle_index, success=False, failure=ctx.state.failure)
             return exc
         except BaseException as exc:
             self._cycle_end(ctx, exc)
@@ -403,87 +215,3 @@ class Engine:
         else:
             success, failure = False, str(exc) or type(exc).__name__
         self.plugins.pm.hook.pipeline_cycle_end(context=ctx, success=success, failure=failure, error=exc)
-
-    def _metrics(self, metrics: Mapping[str, float | None], cycle_s: float | None) -> dict[str, dict[str, Any]]:
-        """Every metric the recipe declares, with its unit and direction; ``None`` where not reported."""
-        values = {**metrics, "cycle_time_s": cycle_s}
-        return {name: {"value": values.get(name), "unit": m.unit, "better": m.better, "source": src}
-                for name, (m, src) in self.loaded.metrics.items()}
-
-    def _report(self, ctx: RunContext | None, error: BaseException | None, wall_s: float) -> dict[str, Any]:
-        st = ctx.state if ctx else RunState()
-        cycles = ctx.cycles if ctx else []
-        line_mode = self.loaded.recipe.line is not None
-        cycle = _cycle_s(st)
-        ok = bool(st.success) if error is None or isinstance(error, (StageFailed, SafetyStop)) else False
-        report: dict[str, Any] = {
-            "schema_version": REPORT_SCHEMA_VERSION,
-            "pipeline_version": __version__,
-            "recipe": self.loaded.recipe.name,
-            "recipe_path": self.loaded.path,
-            "seed": self.seed,
-            "success": ok,
-            "failure": st.failure or (f"{type(error).__name__}: {error}" if error else None),
-            "cycle_time_s": cycle,
-            "wall_s": wall_s,
-            "stages": st.stages,
-            "phases": st.phases,
-            "safety_events": st.safety_events,
-            "metrics": self._metrics(st.metrics, cycle),
-            "extra": dict(st.extra),
-        }
-        if not line_mode:
-            return report
-        # line mode: the run succeeds only if every brace did; figures are the worst over the braces
-        failed = [c for c in cycles if c.success is False]
-        report["success"] = ok and not failed
-        if failed and (error is None or isinstance(error, (StageFailed, SafetyStop))):
-            first = failed[0]
-            report["failure"] = (f"{len(failed)} of {len(cycles)} brace(s) failed; first: brace "
-                                 f"{first.cycle_index}: {first.failure}")
-        times = [t for t in (_cycle_s(c) for c in cycles) if t is not None]
-        report["cycle_time_s"] = max(times) if times else None
-        report["stages"] = _stage_totals(cycles)
-        report["safety_events"] = [ev for c in cycles for ev in c.safety_events]
-        report["metrics"] = self._metrics(_worst_metrics(cycles, self.loaded.metrics), report["cycle_time_s"])
-        report["cycles"] = [{"brace": c.cycle_index, "success": c.success, "failure": c.failure,
-                             "cycle_start_s": c.cycle_start_s, "cycle_end_s": c.cycle_end_s,
-                             "cycle_time_s": _cycle_s(c), "metrics": dict(c.metrics), "stages": c.stages,
-                             "phases": c.phases, "safety_events": c.safety_events, "extra": c.extra}
-                            for c in cycles]
-        return report
-
-
-def _cycle_s(st: RunState) -> float | None:
-    if st.cycle_start_s is not None and st.cycle_end_s is not None:
-        return st.cycle_end_s - st.cycle_start_s
-    return None
-
-
-def _stage_totals(cycles: list[RunState]) -> list[dict[str, Any]]:
-    """One row per stage over all cycles: total, mean and max wall time, the cycles it ran in, errors."""
-    rows: dict[str, dict[str, Any]] = {}
-    for c in cycles:
-        for r in c.stages:
-            row = rows.setdefault(r["name"], {"name": r["name"], "kind": r["kind"], "plugin": r["plugin"],
-                                              "wall_s": 0.0, "wall_s_max": 0.0, "cycles": 0, "errors": 0})
-            row["wall_s"] += r["wall_s"]
-            row["wall_s_max"] = max(row["wall_s_max"], r["wall_s"])
-            row["cycles"] += 1
-            row["errors"] += int("error" in r)
-    for row in rows.values():
-        row["wall_s_mean"] = row["wall_s"] / row["cycles"]
-    return list(rows.values())
-
-
-def _worst_metrics(cycles: list[RunState], declared: Mapping[str, tuple[Any, str]]) -> dict[str, float | None]:
-    """Each metric's worst value over the cycles (largest if lower is better, smallest if higher is better,
-    the last cycle's for a target figure)."""
-    out: dict[str, float | None] = {}
-    for name, (metric, _src) in declared.items():
-        values = [v for c in cycles if (v := c.metrics.get(name)) is not None]
-        if not values:
-            continue
-        out[name] = max(values) if metric.better == "lower" else min(values) if metric.better == "higher" \
-            else values[-1]
-    return out

@@ -14,15 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 import pluggy
 
-from . import PROJECT_NAME
+from . import hookspec
 
 if TYPE_CHECKING:
     import click
 
-    from .engine import RunContext
+    from .context import RunContext
     from .registry import Register, StageInfo
-
-hookspec = pluggy.HookspecMarker(PROJECT_NAME)
 
 
 # --------------------------------------------------------------------------- hooks of plugins

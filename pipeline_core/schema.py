@@ -135,7 +135,7 @@ def recipe_markdown(registry: Registry) -> str:
         "",
         f"This pipeline reads `schema_version: {SCHEMA_VERSION}`; an older recipe is refused with what changed:",
         "",
-        *[f"- from {old}: {text}" for old, text in sorted(MIGRATIONS.items())],
+        *[f"- from {m.from_version}: {m.summary}" for m in MIGRATIONS],
         "",
         "## Top level",
         "",

@@ -78,6 +78,14 @@ def model_at(model: type[BaseModel], loc: Path) -> type[BaseModel] | None:
     return None
 
 
+def moved_message(old: str, new: str, block: Path) -> str:
+    """What to write instead of key ``old`` of the params block at ``block``, which moved to ``new``
+    (a leading ``/``: a place at the recipe's top level, see :mod:`.migrations`)."""
+    if new.startswith("/"):
+        return f"{old!r} moved to the recipe's top level: write it as {new[1:]}"
+    return f"{old!r} moved to {new!r}: write it as {'.'.join(map(str, (*block, new)))}"
+
+
 def issues_from_validation(err: ValidationError, model: type[BaseModel], file: str, *, prefix: Path = (),
                            pos: Mapping[Path, Mark] | None = None) -> list[Issue]:
     """One :class:`Issue` per error in ``err`` (raised validating ``model``), field ``prefix + loc``.
@@ -97,8 +105,7 @@ def issues_from_validation(err: ValidationError, model: type[BaseModel], file: s
             # a model may name keys that moved (``moved_keys: ClassVar[dict[str, str]]``, old -> new place)
             moved: dict[str, str] = getattr(holder, "moved_keys", None) or {}
             if holder is not None and str(loc[-1]) in moved:
-                new = ".".join(map(str, (*prefix, *loc[:-1], moved[str(loc[-1])])))
-                msg = f"{loc[-1]!r} moved to {moved[str(loc[-1])]!r}: write it as {new}"
+                msg = moved_message(str(loc[-1]), moved[str(loc[-1])], (*prefix, *loc[:-1]))
             elif holder is not None:
                 names = list(holder.model_fields)
                 close = difflib.get_close_matches(str(loc[-1]), names, n=1)

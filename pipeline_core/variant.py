@@ -7,16 +7,12 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from .inputfiles import FileRef
+from .params import StrictModel
 
 MeshFile = Annotated[str, FileRef("mesh")]  # a path the recipe validation checks
-
-class StrictModel(BaseModel):
-    """Base for every recipe model: unknown keys are errors (with a "did you mean")."""
-
-    model_config = ConfigDict(extra="forbid", validate_default=True)
 
 
 class HornSpec(StrictModel):

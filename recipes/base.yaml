@@ -5,12 +5,20 @@
 # The scanner's calibration error (cell.robot.params.scanner_calibration_error) is the
 # paper's "position error caused by the 3D sensor": the matched hole is off by about 0.6 mm,
 # so phase I lands on the rim and phases II-V correct it (docs/assembly.md).
-schema_version: 2
+schema_version: 3
 name: base
 seed: 1
 variant:
   name: default
   side: left
+# the gripper with its horn below the F/T sensor, and the sensor's mounting: read by the executor
+# (gravity compensation, wrench frames) and by `pipeline teach` alike
+tool:
+  mass_kg: 0.353
+  com_in_sensor_mm: [0.0, 0.0, 30.0]
+  tcp_in_sensor_mm: [0.0, 0.0, 60.0]
+  sensor_yaw_deg: 0.0
+  sensor_wrench_sign: 1
 cell:
   robot:
     plugin: sim_ur5

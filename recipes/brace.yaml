@@ -5,7 +5,7 @@
 #   pipeline run recipes/brace.yaml
 # A stream of braces: recipes/line.yaml (docs/line.md).
 extends: base.yaml
-schema_version: 2
+schema_version: 3
 name: brace
 cell:
   robot:

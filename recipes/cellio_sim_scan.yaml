@@ -3,7 +3,7 @@
 # scanner stage waits for the brace and drives the ball screw over TCP (issue 7).
 #   pipeline run recipes/cellio_sim_scan.yaml
 extends: sim_scan.yaml
-schema_version: 2
+schema_version: 3
 name: cellio_sim_scan
 cell:
   plc:

@@ -2,7 +2,7 @@
 #   pipeline run recipes/left_housing.yaml
 # The theta model is taught on the left housing; how to regenerate it: docs/assembly.md, "Models".
 extends: base.yaml
-schema_version: 2
+schema_version: 3
 name: left_housing
 variant:
   side: left

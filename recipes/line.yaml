@@ -6,7 +6,7 @@
 # report.json's `line` object has the takt, the intervals, each assembly's cycle and the failures with their
 # replay commands; OUT/line_timeline.png the timeline of one brace (docs/line.md).
 extends: brace.yaml
-schema_version: 2
+schema_version: 3
 name: line
 line:
   braces: 10

@@ -2,7 +2,7 @@
 # housings and the horn, reports their poses, scores and the side-rule rotation.
 #   pipeline run recipes/sim_match.yaml      -> runs/sim_match/report.json, extra.matches
 extends: sim_scan.yaml
-schema_version: 2
+schema_version: 3
 name: sim_match
 stages:
   - kind: matcher

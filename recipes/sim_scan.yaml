@@ -3,7 +3,7 @@
 #   pipeline scan recipes/sim_scan.yaml --out scan.ply [--render cell.png]
 # The robot backend sim_ur5 carries the world: brace, housing poses (pose0/1/2 + perturbation),
 # the horn in its nest and the scanner mount with its calibration error (docs/simulation.md).
-schema_version: 2
+schema_version: 3
 name: sim_scan
 seed: 3
 variant:

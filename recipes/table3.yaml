@@ -4,7 +4,7 @@
 # The regressor stages name the methods compared; each loads its model file (made by
 # `pipeline train`, or `pipeline table3 ... --update-models`), so `pipeline run` publishes
 # theta_model (the last stage's) like any recipe.
-schema_version: 2
+schema_version: 3
 name: table3
 seed: 5
 variant:

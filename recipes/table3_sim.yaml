@@ -3,7 +3,7 @@
 #   pipeline table3 recipes/table3_sim.yaml --source cell      # teaches 4 sets, then evaluates
 #   pipeline teach recipes/table3_sim.yaml --out pose0.csv --pose 0
 # table3 --source cell sets cell.robot.params.housing_pose to pose0/pose1/pose2 per data set.
-schema_version: 2
+schema_version: 3
 name: table3_sim
 extends: table3.yaml
 seed: 5

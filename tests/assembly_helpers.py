@@ -220,10 +220,11 @@ def scripted_ctx(robot, sensor, tmp_path, guard_params=None):
     import types
 
     from earphone_plugins.safety.guard import GuardParams, WrenchGuard
-    from pipeline_core.engine import RunContext
+    from pipeline_core.context import RunContext
+    from pipeline_core.tool import ToolSpec
     from pipeline_core.variant import Variant
 
-    loaded = types.SimpleNamespace(recipe=types.SimpleNamespace(variant=Variant()))
+    loaded = types.SimpleNamespace(recipe=types.SimpleNamespace(variant=Variant(), tool=ToolSpec()))
     from pipeline_core.plugins import get_plugins
 
     ctx = RunContext(loaded, tmp_path, 0, {"robot": robot, "ft_sensor": sensor})

@@ -71,7 +71,7 @@ def _recipe(tmp_path: Path, extra: str = "", robot: str = "") -> Path:
     world, _, _ = make_cell(horn_nests_mm=NESTS_B)
     nests = {lab.removeprefix("horn_"): [round(v, 6) for v in xyz] for lab, xyz in world.nest_base_mm().items()}
     text = f"""\
-    schema_version: 2
+    schema_version: 3
     name: brace_test
     seed: 1
     variant: {{side: left}}

@@ -16,6 +16,7 @@ from earphone_plugins.assembly.phases import Phases
 from earphone_plugins.assembly.primitives import pose_above
 from earphone_plugins.learning.teach import TeachParams
 from earphone_plugins.learning.teach_phase2 import teach_phase2
+from pipeline_core.tool import ToolSpec
 
 HOLE_XY_M = np.array([0.01, -0.02])
 
@@ -26,8 +27,8 @@ def _err(a, b):
 
 def _params(**probe):
     base = SixPhaseParams()
-    return base.model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0),
-                                   "probe": base.probe.model_copy(update={"mode": "learned", **probe})})
+    return base.model_copy(update={"probe": base.probe.model_copy(update={"mode": "learned", **probe})}).with_tool(
+        ToolSpec(tcp_in_sensor_mm=(0.0, 0.0, 0.0)))
 
 
 def _cell(tmp_path, start_xy_m, p):

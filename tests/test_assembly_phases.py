@@ -22,6 +22,7 @@ from earphone_plugins.assembly.params import AdmittanceGains, SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
 from earphone_plugins.safety.guard import GuardParams
 from pipeline_core.errors import SafetyStop
+from pipeline_core.tool import ToolSpec
 
 K_N_PER_MM = 20.0
 
@@ -229,7 +230,7 @@ def test_probe_tilts_the_rim_at_psi_down(tmp_path):
 
 
 def test_tool_gravity_is_compensated_after_the_tare(tmp_path):
-    p = SixPhaseParams(tool_mass_kg=0.35, tool_com_sensor_mm=(0, 0, 30))
+    p = SixPhaseParams().with_tool(ToolSpec(mass_kg=0.35, com_in_sensor_mm=(0, 0, 30)))
     robot, sensor, ctx, loop, ph = cell(tmp_path, [GravityLoad(0.35, (0, 0, 0.03))], z0_mm=50.0, params=p)
     loop.tare()
     R_t = pose_R(robot.getActualTCPPose()) * Rotation.from_euler("xy", [8, -5], degrees=True)
@@ -265,7 +266,7 @@ def test_a_yawed_sensor_is_turned_into_the_tool_axes(tmp_path):
 
     residual = {}
     for yaw_deg in (30.0, 0.0):
-        p = SixPhaseParams(tool_mass_kg=0.35, tool_com_sensor_mm=com_sensor_mm, sensor_yaw_deg=yaw_deg)
+        p = SixPhaseParams().with_tool(ToolSpec(mass_kg=0.35, com_in_sensor_mm=com_sensor_mm, sensor_yaw_deg=yaw_deg))
         robot, sensor, ctx, loop, ph = cell(tmp_path / str(yaw_deg), [yawed], z0_mm=50.0, params=p)
         loop.tare()
         R_t = pose_R(robot.getActualTCPPose()) * Rotation.from_euler("xy", [8, -5], degrees=True)

@@ -40,7 +40,8 @@ def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
     robot = ScriptedRobot([0.0, 0.0, 0.0005, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole_xy, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path)
-    p = (params or SixPhaseParams()).model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)})
+    p = params or SixPhaseParams()
+    p = p.with_tool(p.tool.model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)}))
     loop = ControlLoop(ctx, ctx.guard, p)
     ph = Phases(loop, p, ctx)
     ph.approach(np.zeros(3), hole_depth_mm=3.0)
@@ -203,7 +204,7 @@ def _recipe(tmp_path, params: str) -> Path:
     path = tmp_path / "r.yaml"
     path.write_text(textwrap.dedent(f"""\
         extends: {ROOT / 'recipes' / 'right_housing.yaml'}
-        schema_version: 2
+        schema_version: 3
         name: probe_keys
         stages:
           - name: assemble

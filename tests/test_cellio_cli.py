@@ -109,7 +109,7 @@ def test_serve_sim_cell_takes_the_register_map_from_a_recipe(tmp_path):
     regmap = RegisterMap(addressing_base=1, pose_encoding="float32", float_word_order="little", **shifted)
     recipe = tmp_path / "line.yaml"
     recipe.write_text(yaml.safe_dump({
-        "schema_version": 2, "name": "line", "stages": [{"kind": "scanner", "plugin": "line_scan"}],
+        "schema_version": 3, "name": "line", "stages": [{"kind": "scanner", "plugin": "line_scan"}],
         "cell": {"line_scanner": {"plugin": "sim_laser"}, "robot": {"plugin": "sim_ur5"},
                  "plc": {"plugin": "modbus_plc", "params": {
                      "master": {"host": "10.0.0.20", "unit_id": 3}, "slave": {"host": "10.0.0.21"},
@@ -134,7 +134,7 @@ def test_serve_sim_cell_takes_the_register_map_from_a_recipe(tmp_path):
 
 def test_serve_sim_cell_recipe_without_plc_is_exit_2(tmp_path):
     recipe = tmp_path / "noplc.yaml"
-    recipe.write_text("schema_version: 2\nname: x\ncell: {line_scanner: {plugin: sim_laser}}\n"
+    recipe.write_text("schema_version: 3\nname: x\ncell: {line_scanner: {plugin: sim_laser}}\n"
                       "stages: [{kind: scanner, plugin: line_scan}]\n")
     proc = subprocess.run([PIPELINE, "serve", "sim-cell", "--recipe", str(recipe)], capture_output=True, text=True,
                           timeout=30)

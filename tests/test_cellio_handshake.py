@@ -171,7 +171,7 @@ class HandshakePlugin:
                        produces=["job"], needs_backends=["plc"])
 
 
-RECIPE = """schema_version: 2
+RECIPE = """schema_version: 3
 name: cellio-sim-handshake
 cell:
   plc:

@@ -15,7 +15,7 @@ DATA = ROOT / "examples" / "earphone-cell-knn" / "recipes" / "taught.csv"
 
 
 def recipe(k: int, expect: str) -> str:
-    return (f"schema_version: 2\nname: knn_k{k}\nstages:\n"
+    return (f"schema_version: 3\nname: knn_k{k}\nstages:\n"
             f"  - {{kind: regressor, plugin: knn_theta, params: {{data: {DATA}, k: {k}}}}}\n{expect}")
 
 
@@ -45,7 +45,7 @@ def test_expect_bounds_only_declared_metrics(tmp_path, fixture_plugins):
     from pipeline_core.recipe import load_recipe
 
     p = tmp_path / "r.yaml"
-    p.write_text("schema_version: 2\nname: e\nstages:\n  - {kind: scanner, plugin: grid_scan}\n"
+    p.write_text("schema_version: 3\nname: e\nstages:\n  - {kind: scanner, plugin: grid_scan}\n"
                  "expect:\n  success: true\n  cycle_time_s_max: 3\n  peak_forse_n_max: 60\n  bogus: 1\n")
     try:
         load_recipe(p, fixture_plugins.registry)
@@ -54,7 +54,7 @@ def test_expect_bounds_only_declared_metrics(tmp_path, fixture_plugins):
     else:
         raise AssertionError("an undeclared metric was accepted")
     assert any("expect" in m and "bogus" in m and "NAME_max" in m for m in msgs), msgs
-    p.write_text("schema_version: 2\nname: e\nstages:\n  - {kind: scanner, plugin: grid_scan}\n"
+    p.write_text("schema_version: 3\nname: e\nstages:\n  - {kind: scanner, plugin: grid_scan}\n"
                  "expect:\n  cycle_time_s_max: 3\n  grid_pointz_min: 60\n")
     try:
         load_recipe(p, fixture_plugins.registry)

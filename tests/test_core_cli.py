@@ -55,7 +55,7 @@ def test_example_recipe_runs_through_the_entry_point(tmp_path):
 
 def test_invalid_recipe_exit_2_no_traceback_nothing_written(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("schema_version: 2\nname: x\nstages:\n  - kind: regressor\n    plugin: knn_theta\n"
+    bad.write_text("schema_version: 3\nname: x\nstages:\n  - kind: regressor\n    plugin: knn_theta\n"
                    "    params: {data: t.csv, kk: 3}\n")
     out = tmp_path / "run"
     r = cli("run", str(bad), "--out", str(out))
@@ -68,7 +68,7 @@ def test_invalid_recipe_exit_2_no_traceback_nothing_written(tmp_path):
 def test_bad_data_file_exit_2_names_row_and_column(tmp_path):
     (tmp_path / "t.csv").write_text("fx,fy,fz,tx,ty,tz,theta_deg\n1,2,3,4,5,6,7\n1,2,nan,4,5,6,7\n")
     r_ = tmp_path / "r.yaml"
-    r_.write_text("schema_version: 2\nname: x\nstages:\n"
+    r_.write_text("schema_version: 3\nname: x\nstages:\n"
                   "  - {kind: regressor, plugin: knn_theta, params: {data: t.csv}}\n")
     r = cli("run", str(r_), "--out", str(tmp_path / "o"))
     assert r.returncode == 2, r.stdout + r.stderr
@@ -78,9 +78,9 @@ def test_bad_data_file_exit_2_names_row_and_column(tmp_path):
 
 def test_validate_reports_all_files_and_bad_cli_argument(tmp_path):
     a = tmp_path / "a.yaml"
-    a.write_text("schema_version: 2\nname: a\nstages: []\n")
+    a.write_text("schema_version: 3\nname: a\nstages: []\n")
     b = tmp_path / "b.yaml"
-    b.write_text("schema_version: 2\nname: b\nstages:\n  - {kind: regressor, plugin: knnn_theta}\n")
+    b.write_text("schema_version: 3\nname: b\nstages:\n  - {kind: regressor, plugin: knnn_theta}\n")
     r = cli("validate", str(a), str(b))
     assert r.returncode == 2
     assert f"{a}:3:9: stages:" in r.stderr

@@ -15,7 +15,7 @@ from pipeline_core.plugins import load_plugins
 from pipeline_core.recipe import load_recipe
 
 RECIPE = """\
-schema_version: 2
+schema_version: 3
 name: grid
 seed: 3
 stages:
@@ -102,7 +102,7 @@ def test_backends_are_closed_after_an_error(tmp_path):
             register.stage("scanner", "boom", factory=Boom, params=Empty)
 
     plugins = load_plugins(extra=[("p", P())])
-    code, report = run(tmp_path, plugins, "schema_version: 2\nname: b\ncell:\n  plc: {plugin: closing_plc}\n"
+    code, report = run(tmp_path, plugins, "schema_version: 3\nname: b\ncell:\n  plc: {plugin: closing_plc}\n"
                                           "stages:\n  - {kind: scanner, plugin: boom}\n")
     assert closed == [True]
     assert code == 130 and report["success"] is False
@@ -195,7 +195,7 @@ def test_write_atomic_gives_ordinary_permissions(tmp_path):
     import os
     import stat
 
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     umask = os.umask(0o022)
     try:
@@ -207,7 +207,7 @@ def test_write_atomic_gives_ordinary_permissions(tmp_path):
 
 
 def test_rng_streams_are_seeded_and_distinct(tmp_path, fixture_plugins):
-    from pipeline_core.engine import RunContext
+    from pipeline_core.context import RunContext
 
     def ctx(seed):
         return RunContext(None, tmp_path, seed, {})

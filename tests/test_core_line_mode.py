@@ -8,13 +8,14 @@ import textwrap
 
 import pytest
 
-from pipeline_core.engine import Engine, RunState
+from pipeline_core.context import RunState
+from pipeline_core.engine import Engine
 from pipeline_core.errors import EXIT_FAILED, EXIT_OK
 from pipeline_core.live import LiveBus
 from pipeline_core.recipe import load_recipe
 
 RECIPE = """\
-schema_version: 2
+schema_version: 3
 name: grid_line
 seed: 3
 line: {braces: 4, exchange_s: 0.5}

@@ -11,7 +11,7 @@ from pipeline_core.errors import RecipeError
 from pipeline_core.recipe import load_recipe
 
 GOOD = """\
-schema_version: 2
+schema_version: 3
 name: good
 cell:
   robot: {plugin: paper_robot}
@@ -46,7 +46,7 @@ def test_good_recipe_loads_with_plugin_params_typed(tmp_path, fixture_plugins):
 
 CASES = [
     # (id, recipe text, overrides, expected substring(s) of one issue: "LINE:COL: field: message")
-    ("bad_yaml", "schema_version: 2\nname: [unclosed\n", None, ["r.yaml:3:1", "invalid YAML"]),
+    ("bad_yaml", "schema_version: 3\nname: [unclosed\n", None, ["r.yaml:3:1", "invalid YAML"]),
     ("not_a_mapping", "- 1\n- 2\n", None, ["r.yaml:1:1", "must be a mapping"]),
     ("wrong_type", GOOD.replace("seed", "x").replace("name: good", "name: good\nseed: many"), None,
      ["r.yaml:3:7: seed:", "integer"]),
@@ -67,11 +67,16 @@ CASES = [
     plugin: grid_scan
     params: {size_mm: 4, pitch_mm: 1}
 """, ""), None, ["r.yaml:7:5: stages.0:", "consumes 'scan', which no earlier stage produces"]),
-    ("wrong_schema_version", GOOD.replace("schema_version: 2", "schema_version: 3"), None,
-     ["r.yaml:1:17: schema_version: schema_version 3 is not supported; this pipeline reads 2"]),
-    ("old_schema_version", GOOD.replace("schema_version: 2", "schema_version: 1"), None,
-     ["r.yaml:1:17: schema_version: schema_version 1 is not supported; this pipeline reads 2: version 2 moved",
-      "probe_tilt_deg -> probe.tilt_deg", "line_publish", "then write `schema_version: 2`"]),
+    ("wrong_schema_version", GOOD.replace("schema_version: 3", "schema_version: 4"), None,
+     ["r.yaml:1:17: schema_version: schema_version 4 is not supported; this pipeline reads 3"]),
+    ("old_schema_version", GOOD.replace("schema_version: 3", "schema_version: 1"), None,
+     ["r.yaml:1:17: schema_version: schema_version 1 is not supported; this pipeline reads 3; from 1: version 2 "
+      "moved", "probe_tilt_deg -> probe.tilt_deg", "line_publish", "then write `schema_version: 2`",
+      "; from 2: version 3 moved the tool"]),
+    ("schema_version_2", GOOD.replace("schema_version: 3", "schema_version: 2"), None,
+     ["r.yaml:1:17: schema_version: schema_version 2 is not supported; this pipeline reads 3; from 2: version 3 "
+      "moved the tool and sensor geometry", "six_phase's tool_mass_kg -> tool.mass_kg",
+      "tool_com_sensor_mm -> tool.com_in_sensor_mm", "teach's sensor_yaw_deg", "then write `schema_version: 3`"]),
     ("no_guard", GOOD.replace("guard: {plugin: test_guard, params: {max_force_n: 40}}\n", ""), None,
      ["r.yaml:4:3: cell.robot: a recipe that drives a robot must configure a safety guard"]),
     ("guard_param_too_high", GOOD.replace("max_force_n: 40", "max_force_n: 400"), None,
@@ -157,17 +162,17 @@ def test_inherited_relative_paths_resolve_against_the_base_file(tmp_path, fixtur
     (base_dir / "data.csv").write_text("x\n")
     child_dir = tmp_path / "child"
     child_dir.mkdir()
-    from pipeline_core.recipe import _rebase_inherited_paths
+    from pipeline_core.recipe_yaml import rebase_inherited_paths
     from pipeline_core.yamlpos import Mark
 
     data = {"stages": [{"params": {"data": "data.csv", "other": "not-a-file.csv"}}]}
     pos = {("stages", 0, "params", "data"): Mark(str(base_dir / "base.yaml"), 3, 3),
            ("stages", 0, "params", "other"): Mark(str(base_dir / "base.yaml"), 4, 3)}
-    _rebase_inherited_paths(data, pos, child_dir / "child.yaml")
+    rebase_inherited_paths(data, pos, child_dir / "child.yaml")
     assert data["stages"][0]["params"]["data"] == str((base_dir / "data.csv").resolve())
     assert data["stages"][0]["params"]["other"] == "not-a-file.csv"  # left for the plugin to report
     # a value written in the recipe being run stays relative to it
     data = {"stages": [{"params": {"data": "data.csv"}}]}
-    _rebase_inherited_paths(data, {("stages", 0, "params", "data"): Mark(str(child_dir / "child.yaml"), 3, 3)},
+    rebase_inherited_paths(data, {("stages", 0, "params", "data"): Mark(str(child_dir / "child.yaml"), 3, 3)},
                             child_dir / "child.yaml")
     assert data["stages"][0]["params"]["data"] == "data.csv"

@@ -83,7 +83,7 @@ def test_a_table_whose_hook_no_plugin_declares_is_a_plugin_error():
 
 
 RECIPE = """\
-schema_version: 2
+schema_version: 3
 name: pick
 stages:
   - kind: phase_executor

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from pipeline_core.errors import RecipeError
 from pipeline_core.yamlpos import YamlLimitError, load_with_positions
 
-HEAD = "schema_version: 2\nname: hostile\n"
+HEAD = "schema_version: 3\nname: hostile\n"
 RECIPE = str(ROOT / "recipes" / "left_housing.yaml")
 
 

@@ -119,14 +119,14 @@ def test_stage_publishes_theta_model_in_an_engine_run(tmp_path, fitted_all):
     save(fitted["contact_gpr"], tmp_path / "models" / "c.npz", method("contact_gpr").params(), ds)
     save(fitted["svr"], tmp_path / "models" / "s.npz", method("svr").params(), ds)
     recipe = tmp_path / "r.yaml"
-    recipe.write_text("schema_version: 2\nname: t\nstages:\n"
+    recipe.write_text("schema_version: 3\nname: t\nstages:\n"
                       "  - {kind: regressor, plugin: contact_gpr, params: {model: models/c.npz}}\n")
     loaded = load_recipe(recipe, get_plugins().registry)
     code, report = Engine(loaded, get_plugins(), tmp_path / "run").run()
     assert code == 0, report
     assert report["extra"]["theta_model"]["method"] == "contact_gpr"
     # a stage whose model file is of another method stops the run with exit 2, naming the file
-    recipe.write_text("schema_version: 2\nname: t\nstages:\n"
+    recipe.write_text("schema_version: 3\nname: t\nstages:\n"
                       "  - {kind: regressor, plugin: gpr, params: {model: models/s.npz}}\n")
     with pytest.raises(UserInputError) as ei:
         Engine(load_recipe(recipe, get_plugins().registry), get_plugins(), tmp_path / "run2").run()

@@ -22,6 +22,7 @@ from earphone_plugins.learning.teach import TeachParams
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard
 from pipeline_core.errors import SafetyStop
 from pipeline_core.interfaces import ForceTorqueSensor, WrenchSample
+from pipeline_core.tool import ToolSpec
 
 CONTACT = np.array([0.3, -0.2, -5.0, 0.02, 0.01, 0.0])  # the rim contact at the taught 5 N, sensor frame
 MASS, COM = 0.353, np.array([0.0, 0.0, 0.03])
@@ -70,8 +71,9 @@ def rig():
     robot.close()
 
 
-P = TeachParams(n_points=4, spacing_deg=90.0, tare_samples=20)
-OP = OperatorParams(ready_hold_s=0.1, record_s=0.05, tool_mass_kg=MASS, tool_com_sensor_mm=tuple(COM * 1000))
+P = TeachParams(n_points=4, spacing_deg=90.0, tare_samples=20).with_tool(
+    ToolSpec(mass_kg=MASS, com_in_sensor_mm=tuple(COM * 1000)))
+OP = OperatorParams(ready_hold_s=0.1, record_s=0.05)
 
 
 def test_operator_loop_records_redoes_skips_and_finishes_with_the_watchdog_kicked(rig):
@@ -113,8 +115,8 @@ def test_operator_loop_records_redoes_skips_and_finishes_with_the_watchdog_kicke
 
 def test_without_gravity_compensation_the_tilt_shows_in_the_record(rig):
     state, robot, scene, guard = rig
-    op = OP.model_copy(update={"tool_mass_kg": 0.0})
-    r = operator_teach(guard, scene, T_BASE_H, P.model_copy(update={"n_points": 1}), op,
+    weightless = P.with_tool(P.tool.model_copy(update={"mass_kg": 0.0}))
+    r = operator_teach(guard, scene, T_BASE_H, weightless.model_copy(update={"n_points": 1}), OP,
                        ScriptedKeys([(0.4, "r")]))
     err = np.abs(r.wrench[0] - CONTACT)
     assert err[:3].max() > 0.1  # about m g sin(4°) = 0.24 N

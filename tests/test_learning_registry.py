@@ -91,7 +91,7 @@ def test_a_plugin_method_gets_a_stage_that_fits_or_loads(tmp_path):
     save(fitted, tmp_path / "toy.npz", MeanParams(offset_deg=5.0), ds)
     recipe = tmp_path / "r.yaml"
     for params in (f"{{data: {TAUGHT[0]}, offset_deg: 5.0}}", "{model: toy.npz}"):
-        recipe.write_text(f"schema_version: 2\nname: toy\nstages:\n  - {{kind: regressor, plugin: toy_mean, "
+        recipe.write_text(f"schema_version: 3\nname: toy\nstages:\n  - {{kind: regressor, plugin: toy_mean, "
                           f"params: {params}}}\n")
         code, report = Engine(load_recipe(recipe, plugins.registry), plugins, tmp_path / "run").run()
         assert code == 0, report
@@ -200,7 +200,7 @@ def test_stage_params_need_exactly_one_source(tmp_path):
     recipe = tmp_path / "r.yaml"
     for params, words in (("{}", "exactly one of model"), ("{model: a.npz, data: b.csv}", "exactly one of model"),
                           ("{model: a.npz, k: 5}", "training parameter(s) k apply only with data")):
-        recipe.write_text(f"schema_version: 2\nname: x\nstages:\n  - {{kind: regressor, plugin: knn_theta, "
+        recipe.write_text(f"schema_version: 3\nname: x\nstages:\n  - {{kind: regressor, plugin: knn_theta, "
                           f"params: {params}}}\n")
         with pytest.raises(UserInputError, match=words.replace("(", r"\(").replace(")", r"\)")):
             load_recipe(recipe, plugins.registry)

@@ -22,7 +22,7 @@ def _recipe(tmp_path, models: str) -> Path:
     p = tmp_path / "sided.yaml"
     p.write_text(textwrap.dedent(f"""\
         extends: {ROOT / 'recipes' / 'left_housing.yaml'}
-        schema_version: 2
+        schema_version: 3
         name: sided
         stages:
           - {{name: theta, params: {{model: null, models: {models}}}}}

@@ -28,7 +28,7 @@ from pipeline_core.plugins import get_plugins
 from pipeline_core.recipe import load_recipe
 
 RECIPE = textwrap.dedent("""\
-    schema_version: 2
+    schema_version: 3
     name: teach_test
     seed: 2
     cell:

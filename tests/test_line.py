@@ -86,7 +86,7 @@ class LinePlugin:
         self.slave_passes = self.link.cell.peers["slave"].passes - self.slave_passes_at_start
 
 
-RECIPE = """schema_version: 2
+RECIPE = """schema_version: 3
 name: line-test
 cell:
   line_scanner: {plugin: tiny_scanner}

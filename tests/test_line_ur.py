@@ -55,7 +55,7 @@ class Plugin:
         self.link = context.plc
 
 
-RECIPE = """schema_version: 2
+RECIPE = """schema_version: 3
 name: line-ur
 cell:
   line_scanner: {plugin: tiny_scanner}

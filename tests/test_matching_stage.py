@@ -19,7 +19,7 @@ pytest.importorskip("earphone_plugins.sim")
 
 def run(tmp_path, body: str):
     p = tmp_path / "r.yaml"
-    p.write_text(f"extends: {RECIPES / 'sim_match.yaml'}\nschema_version: 2\nname: t\n" + textwrap.dedent(body))
+    p.write_text(f"extends: {RECIPES / 'sim_match.yaml'}\nschema_version: 3\nname: t\n" + textwrap.dedent(body))
     plugins = load_plugins()
     return Engine(load_recipe(p, plugins.registry), plugins, tmp_path / "out").run()
 

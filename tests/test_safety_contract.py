@@ -11,7 +11,7 @@ import pytest
 from assembly_helpers import ScriptedRobot, ScriptedSensor
 
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard, build_guard
-from pipeline_core.engine import RunState
+from pipeline_core.context import RunState
 from pipeline_core.interfaces import SafetyGuard
 
 #: what the Protocol declares today; a new member must be added here and to every guard

@@ -14,11 +14,11 @@ from assembly_helpers import TOOL_DOWN, PlaneContact, ScriptedRobot, ScriptedSen
 
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard
 from pipeline_core import hookimpl
-from pipeline_core.engine import RunState
+from pipeline_core.context import RunState
 from pipeline_core.errors import InfrastructureError, RecipeError, SafetyStop, UserInputError
+from pipeline_core.params import StrictModel
 from pipeline_core.plugins import load_plugins
 from pipeline_core.recipe import load_recipe
-from pipeline_core.variant import StrictModel
 
 
 def make(fault=None, limits=None, noise_n=0.0, **gp):
@@ -213,7 +213,7 @@ class _CellPlugin:
 
 
 RECIPE = """
-schema_version: 2
+schema_version: 3
 name: guard-check
 cell:
   robot: {plugin: scripted_robot}

@@ -14,7 +14,8 @@ from pydantic import BaseModel
 from earphone_plugins.sim.backends import make_ft_sensor, make_line_scanner
 from earphone_plugins.sim.cloud_io import read_ply_T_base_scanner
 from earphone_plugins.sim.params import SimGammaParams, SimLaserParams
-from pipeline_core.engine import BackendContext, Engine
+from pipeline_core.context import BackendContext
+from pipeline_core.engine import Engine
 from pipeline_core.errors import UserInputError
 from pipeline_core.plugins import get_plugins
 from pipeline_core.recipe import load_recipe
@@ -122,7 +123,7 @@ def test_line_scan_waits_for_the_plc_and_reports_its_job(tmp_path):
 
 def test_a_scan_only_cell_without_a_robot_runs(tmp_path):
     recipe = tmp_path / "scan_only.yaml"
-    recipe.write_text("schema_version: 2\nname: scan_only\ncell:\n  line_scanner: {plugin: sim_laser, params: "
+    recipe.write_text("schema_version: 3\nname: scan_only\ncell:\n  line_scanner: {plugin: sim_laser, params: "
                       "{profile_pitch_mm: 0.5}}\nstages:\n  - {kind: scanner, plugin: line_scan}\n")
     code, rep = Engine(load_recipe(recipe, get_plugins().registry), get_plugins(), tmp_path / "out").run()
     assert code == 0, rep["failure"]

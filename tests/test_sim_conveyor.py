@@ -13,7 +13,7 @@ from earphone_plugins.cellio.backends import make_sim_plc
 from earphone_plugins.cellio.conveyor import ConveyorSimPlcLink
 from earphone_plugins.cellio.params import SimBehaviour, SimPlcParams
 from earphone_plugins.cellio.simcell import SimPlcLink
-from pipeline_core.engine import BackendContext
+from pipeline_core.context import BackendContext
 from pipeline_core.recipe import LineBlock
 from pipeline_core.variant import Variant
 

@@ -13,7 +13,7 @@ from earphone_plugins.assembly.motion import ControlLoop
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.safety.guard import GuardParams, WrenchGuard
 from earphone_plugins.sim.cell import make_cell as make_sim_cell
-from pipeline_core.engine import RunState
+from pipeline_core.context import RunState
 from pipeline_core.errors import IncompleteScan, SafetyStop, ScanOccluded
 
 #: the tool pointing along base +x (z of the tool), its x down: a gripper reaching in under the head's path

@@ -1,5 +1,5 @@
 # A YAML alias bomb: under 500 bytes, 43 million values if every alias were expanded.
-schema_version: 2
+schema_version: 3
 name: alias-bomb
 a: &a [x, x, x, x, x, x, x, x, x]
 b: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]

@@ -1,6 +1,6 @@
 # A hardware cell block (docs/hardware.md): a CB3 UR5 through ur_rtde, an ATI Net F/T, the line's PLCs
 # over Modbus TCP with the PC as their only client. `pipeline validate` checks it without connecting.
-schema_version: 2
+schema_version: 3
 name: hardware_cell
 cell:
   robot:

@@ -1,5 +1,5 @@
 # Drives a robot without a safety guard: rejected before anything connects.
-schema_version: 2
+schema_version: 3
 name: no_guard
 cell:
   robot: {plugin: sim_ur5}

@@ -1,5 +1,5 @@
 # A recipe with three mistakes, used by docs/troubleshooting.md (its commands are run by the tests).
-schema_version: 2
+schema_version: 3
 name: typo
 seed: many
 stages:

@@ -15,8 +15,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pipeline_core.artifacts import AssemblyResult, PartPoses, theta_model_for
-from pipeline_core.engine import write_atomic
 from pipeline_core.errors import InfrastructureError, StageFailed
+from pipeline_core.files import write_atomic
 
 from .brace import Assembly, plan_brace, side_rule_turn_deg, yaw_of
 from .freemoves import FreeMoves

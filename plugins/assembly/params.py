@@ -6,9 +6,11 @@ from typing import ClassVar, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.migrations import moved_keys
+from pipeline_core.params import StrictModel
+from pipeline_core.tool import UsesTool
 
-from .probes.params import MOVED_FROM_FLAT, PhaseIIProbe
+from .probes.params import PhaseIIProbe
 
 Vec6 = tuple[float, float, float, float, float, float]
 
@@ -74,11 +76,12 @@ Side = Literal["left", "right"]
 Xyz = tuple[float, float, float]
 
 
-class SixPhaseParams(StrictModel):
-    """The six-phase insertion (paper Sec. IV-A, Fig. 5)."""
+class SixPhaseParams(UsesTool):
+    """The six-phase insertion (paper Sec. IV-A, Fig. 5). The tool and sensor geometry is the recipe's
+    ``tool:`` block, handed over by the stage factory (:meth:`with_tool`); read here under its old names."""
 
     #: keys that moved (a recipe still using one gets an error naming the new place)
-    moved_keys: ClassVar[dict[str, str]] = MOVED_FROM_FLAT
+    moved_keys: ClassVar[dict[str, str]] = moved_keys("six_phase")
 
     # --- pick (side rule)
     approach_clearance_mm: float = Field(8.0, gt=0, le=200, description="height above parts for free moves")
@@ -114,17 +117,7 @@ class SixPhaseParams(StrictModel):
         None, description="direction the glue bead must face, about the housing z from housing +x (deg); "
         "default 180 for a left housing and 0 for a right one; used only when the matcher gives no "
         "gripper_rotation_deg")
-    # --- tare, gravity
-    tool_mass_kg: float = Field(0.353, ge=0, le=5, description="mass below the sensor (gripper + horn)")
-    tool_com_sensor_mm: tuple[float, float, float] = Field(
-        (0.0, 0.0, 30.0), description="centre of mass of the tool in the sensor frame (mm)")
-    tcp_in_sensor_mm: tuple[float, float, float] = Field(
-        (0.0, 0.0, 60.0), description="TCP origin in the sensor frame (mm); torques are moved there")
-    sensor_yaw_deg: float = Field(0.0, ge=-360, le=360, description="F/T sensor x axis from the tool x axis, about "
-                                  "the tool z (as teach's sensor_yaw_deg): wrenches, tcp_in_sensor_mm and "
-                                  "tool_com_sensor_mm are turned into the tool axes, the regressor's θ back")
-    sensor_wrench_sign: Literal[1, -1] = Field(
-        1, description="+1 if the sensor reports the wrench applied ON the tool, -1 if the one exerted BY it")
+    # --- tare, gravity (the tool's mass and the sensor's mounting: the recipe's `tool:` block)
     tare_settle_s: float = Field(0.02, ge=0, le=1, description="wait before taring in free space")
     # --- phase I
     approach_height_mm: float = Field(0.4, gt=0, le=50, description="start of the vertical approach above the top face")
@@ -235,6 +228,26 @@ class SixPhaseParams(StrictModel):
         if self.sides is not None and len(set(self.sides)) != len(self.sides):
             raise ValueError(f"sides: {self.sides} names a side twice (each housing is assembled once)")
         return self
+
+    @property
+    def tool_mass_kg(self) -> float:
+        return self._tool.mass_kg
+
+    @property
+    def tool_com_sensor_mm(self) -> tuple[float, float, float]:
+        return self._tool.com_in_sensor_mm
+
+    @property
+    def tcp_in_sensor_mm(self) -> tuple[float, float, float]:
+        return self._tool.tcp_in_sensor_mm
+
+    @property
+    def sensor_yaw_deg(self) -> float:
+        return self._tool.sensor_yaw_deg
+
+    @property
+    def sensor_wrench_sign(self) -> int:
+        return self._tool.sensor_wrench_sign
 
 
 def params_for(pm) -> type[SixPhaseParams]:

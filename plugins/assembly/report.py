@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 
 from . import report_plots as plots
 from .report_data import View, build_view, clean, phase_two, targets, tidy

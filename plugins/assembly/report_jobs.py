@@ -32,7 +32,7 @@ def _draw_in_child(run) -> int | None:
         return pid
     code = 1
     try:
-        from pipeline_core.engine import write_atomic
+        from pipeline_core.files import write_atomic
 
         images = make_plots(run)
         for name, data in images.items():

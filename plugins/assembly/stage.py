@@ -19,7 +19,7 @@ def register_six_phase(register, pm) -> None:
     def factory(params, ctx):
         from .executor import SixPhaseExecutor
 
-        return SixPhaseExecutor(params, ctx, strategies_of(pm))
+        return SixPhaseExecutor(params.with_tool(ctx.tool), ctx, strategies_of(pm))
 
     asked = register.provider
     register.provider = provider_label("assembly", None)  # the stage is the assembly plugin's

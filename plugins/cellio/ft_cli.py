@@ -155,7 +155,7 @@ def ft() -> None:
               help="also write the figures to this file")
 def ft_read(address: str, http_port: int, samples: int, timeout_s: float, json_out: str | None) -> None:
     """Read SAMPLES records and print the wrench's mean and std per axis in N and N·m."""
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     from .netft import NetFtSensor
     from .params import NetFtParams

@@ -88,8 +88,8 @@ class NetFtSensor(ForceTorqueSensor):
         if any(abs(v) > 1e-9 for v in cfg.tool_transform_mm_deg) and not p.allow_tool_transform:
             raise UserInputError(
                 f"{self.label}: the box applies a tool transform (cfgtfx {list(cfg.tool_transform_mm_deg)} mm, deg); "
-                f"the executor's tcp_in_sensor_mm and sensor_yaw_deg assume the sensor's own frame: zero it on the "
-                f"box's Settings page, or set allow_tool_transform: true and give them in the transformed frame")
+                f"the recipe's tool.tcp_in_sensor_mm and tool.sensor_yaw_deg assume the sensor's own frame: zero it "
+                f"on the box's Settings page, or set allow_tool_transform: true and give them in the transformed frame")
         if p.sensor_model == "custom":
             self.model_name = "custom"
             # NetFtParams' validator requires both ranges for sensor_model: custom

@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 from .mbserver import LOOPBACK_CLIENTS
 from .regmap import RegisterMap
@@ -151,7 +151,7 @@ class NetFtParams(StrictModel):
                                     "(setting.cgi setuserfilter, 0 = none) at start when it differs; None: leave")
     allow_tool_transform: bool = Field(
         False, description="accept a box that applies a tool transform (cfgtfx not zero); the executor's "
-        "tcp_in_sensor_mm and sensor_yaw_deg must then be given in the transformed frame")
+        "tool.tcp_in_sensor_mm and tool.sensor_yaw_deg must then be given in the transformed frame")
     sensor_model: str = Field("gamma_si_130_10", description="rated and overload ranges by model "
                               "(gamma_si_130_10) or custom (rated_range and overload_range below)")
     rated_range: list[float] | None = Field(None, min_length=6, max_length=6,

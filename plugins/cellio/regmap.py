@@ -14,7 +14,7 @@ from typing import Literal, cast
 
 from pydantic import Field, model_validator
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 MAX_READ_REGISTERS = 125  # Modbus limit of one read holding registers request
 UR_GP_FIRST, UR_GP_LAST = 128, 255  # UR controller general-purpose registers (PDU addresses)

@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 FeatureValue = bool | int | float | str
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline_core import transforms as tf
-from pipeline_core.engine import Engine, RunContext
+from pipeline_core.context import RunContext
+from pipeline_core.engine import Engine
 from pipeline_core.errors import Issue, UserInputError
 from pipeline_core.validation import validate
 
@@ -138,7 +139,7 @@ def run_phase2(loaded, backends: dict, guard, T_base_H: np.ndarray, p: TeachPara
 
     from .teach_phase2 import teach_phase2
 
-    params = executor_params(loaded)
+    params = executor_params(loaded).with_tool(loaded.recipe.tool)
     ctx = RunContext(loaded, out_dir, loaded.recipe.seed, backends)
     ctx.guard = guard
     loop = ControlLoop(ctx, guard, params)
@@ -154,6 +155,7 @@ def run_teach(loaded, p: TeachParams, out: Path, stack: contextlib.ExitStack, *,
     from rich.progress import Progress
 
     recipe = loaded.recipe
+    p = p.with_tool(recipe.tool)  # the sensor's mounting and the tool's mass: the recipe's `tool:` block
     if recipe.cell.robot is None or recipe.cell.ft_sensor is None:
         raise UserInputError([Issue(loaded.path, None, None, "cell", "teach needs cell.robot and cell.ft_sensor")])
     T_base_H = parse_pose_mm(housing_pose, "--housing-pose") if housing_pose else None

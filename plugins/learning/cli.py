@@ -168,7 +168,7 @@ def evaluate_cmd(train_paths, models, tests, methods, params, json_out, plots) -
 def table3_cmd(recipe, source, out_dir, json_out, plots, update_models, horn_pose, repeats, methods_opt, reference,
                reuse, overrides) -> None:
     """Reproduce Table III: teach on Pose 0 at 8°, test on Poses 0, 1, 2 at 15°, beside the paper."""
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
     from pipeline_core.plugins import get_plugins
     from pipeline_core.recipe import load_recipe
 

@@ -33,7 +33,7 @@ def _raw_rows(path: Path) -> tuple[list[str], list[list[str]]]:
 def select_cmd(pool, k, out, seed, method_name, criterion, no_screen) -> None:
     """Choose the K rows of POOL a model should be taught on; write them (same columns, pool order) to OUT
     and a sidecar OUT.json naming the rows, the order chosen and the rule."""
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     from .active import point_contact_screen, select
     from .dataset import load_dataset, sidecar_path
@@ -93,7 +93,7 @@ def _read_sweep(path: str) -> dict:
 def outlier_sweep_cmd(recipe, rates, kinds, methods_opt, repeats, plot_path, json_out, from_json, reference) -> None:
     """RMSE on clean Poses 0-2 against the rate of non-point contacts / interference / mis-tilted presses in
     the taught set (analytic contact model, the recipe's variant and seed)."""
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
     from pipeline_core.plugins import get_plugins
     from pipeline_core.recipe import load_recipe
 

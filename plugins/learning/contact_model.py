@@ -41,7 +41,8 @@ import numpy as np
 from pydantic import Field
 
 from pipeline_core import transforms as tf
-from pipeline_core.variant import StrictModel, Variant
+from pipeline_core.params import StrictModel
+from pipeline_core.variant import Variant
 
 
 class PoseSpec(StrictModel):

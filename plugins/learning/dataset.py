@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
 from pipeline_core.errors import Issue, UserInputError
+from pipeline_core.files import write_atomic
 from pipeline_core.limits import check_regular, describe, limit, read_bounded, refuse
 
 WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 
 from .angles import err_deg
 from .dataset import Dataset

@@ -14,7 +14,7 @@ import numpy as np
 from pydantic import Field
 
 from pipeline_core.limits import limit
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 SQRT3 = float(np.sqrt(3.0))
 

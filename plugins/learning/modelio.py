@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
 from pipeline_core.errors import Issue, UserInputError
+from pipeline_core.files import write_atomic
 from pipeline_core.limits import check_regular, limit, refuse
 
 MODEL_FORMAT = "earphone-cell theta model"

@@ -26,7 +26,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 from pydantic import Field
@@ -34,7 +34,9 @@ from scipy.spatial.transform import Rotation
 
 from pipeline_core import transforms as tf
 from pipeline_core.errors import UserInputError
-from pipeline_core.variant import StrictModel
+from pipeline_core.migrations import moved_keys
+from pipeline_core.params import StrictModel
+from pipeline_core.tool import ToolSpec
 
 if TYPE_CHECKING:
     from rich.live import Live
@@ -44,7 +46,10 @@ KEYS = {"r": "record", "\r": "record", "\n": "record", "x": "redo", "s": "skip",
 
 
 class OperatorParams(StrictModel):
-    """Operator teaching (times in seconds, forces in N)."""
+    """Operator teaching (times in seconds, forces in N). The tool's mass, centre of mass and TCP, for the
+    gravity compensation per pose and the torque shown, are the recipe's ``tool:`` block."""
+
+    moved_keys: ClassVar[dict[str, str]] = moved_keys("teach.operator")
 
     force_window_n: float = Field(1.0, gt=0, le=20, description="ready when |F| is within this of the taught force")
     ready_hold_s: float = Field(0.3, gt=0, le=10, description="... for this long")
@@ -52,12 +57,6 @@ class OperatorParams(StrictModel):
     guide_speed_mm_s: float = Field(5.0, gt=0, le=50, description="force mode: speed limit of the guided axes")
     guide_rot_speed_deg_s: float = Field(10.0, gt=0, le=90, description="force mode: rotation speed limit")
     press_speed_mm_s: float = Field(2.0, gt=0, le=20, description="force mode: speed limit along −z_H")
-    tool_mass_kg: float = Field(0.353, ge=0, le=5, description="mass below the sensor (gripper + horn), for the "
-                                "gravity compensation per pose (the executor's tool_mass_kg)")
-    tool_com_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 30.0), description="its centre of mass in "
-                                                          "the sensor frame (the executor's tool_com_sensor_mm)")
-    tcp_in_sensor_mm: tuple[float, float, float] = Field((0.0, 0.0, 60.0), description="TCP origin in the sensor "
-                                                         "frame: the view shows the torque about it")
     view_rate_hz: float = Field(10.0, gt=0, le=60, description="live view refresh rate")
     max_wait_s: float = Field(600.0, gt=0, le=7200, description="a point left this long ends in a protective stop")
 
@@ -125,14 +124,14 @@ class Compensator:
     """Tare offset and the tool's gravity change since the tare, per pose (as the executor): the contact
     wrench in the sensor frame, and at the TCP (tool axes)."""
 
-    def __init__(self, op: OperatorParams, sensor_yaw_deg: float):
+    def __init__(self, tool: ToolSpec):
         from earphone_plugins.assembly.motion import gravity_wrench
 
         self._gravity = gravity_wrench
-        self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(sensor_yaw_deg))
-        self.mass = op.tool_mass_kg
-        self.com_tool = self.R_tool_sensor.apply(np.asarray(op.tool_com_sensor_mm, float) / 1000.0)
-        self.tcp_tool = self.R_tool_sensor.apply(np.asarray(op.tcp_in_sensor_mm, float) / 1000.0)
+        self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(tool.sensor_yaw_deg))
+        self.mass = tool.mass_kg
+        self.com_tool = self.R_tool_sensor.apply(np.asarray(tool.com_in_sensor_mm, float) / 1000.0)
+        self.tcp_tool = self.R_tool_sensor.apply(np.asarray(tool.tcp_in_sensor_mm, float) / 1000.0)
         self.offset = np.zeros(6)
         self.R_tare: Rotation | None = None
 
@@ -168,7 +167,7 @@ class OperatorSession:
         self.console = console
         self.force_n = float(force_n if force_n is not None else p.probe.force_n)
         self.dt = float(getattr(self.robot, "control_period_s", 0.002))
-        self.comp = Compensator(op, p.sensor_yaw_deg)
+        self.comp = Compensator(p.tool)
         self.frames: list[dict] = []  # what the live view showed, at view_rate_hz (tests, the sidecar)
         self.live: Live | None = None  # operator_teach's live view, when there is a console
         self.periods = 0

@@ -120,7 +120,7 @@ def plot(result: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     s = summary(result)
     rates = 100 * np.asarray(result["rates"], float)

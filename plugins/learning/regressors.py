@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import Field
 
 from pipeline_core.limits import Seed
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 from .angles import from_sincos, sincos_std_deg, to_sincos
 from .gp import (

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import Field, model_validator
 
 from pipeline_core.inputfiles import FileRef
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 if TYPE_CHECKING:
     from .registry import Method

@@ -52,16 +52,20 @@ from earphone_plugins.parts.probe import ProbeParams
 from pipeline_core import transforms as tf
 from pipeline_core.errors import InfrastructureError, SafetyStop, UserInputError
 from pipeline_core.limits import Seed
-from pipeline_core.variant import StrictModel
+from pipeline_core.migrations import moved_keys
+from pipeline_core.tool import UsesTool
 
 from .operator import OperatorParams
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # tool z down, in {H}
 
 
-class TeachParams(StrictModel):
-    #: keys that moved into the shared probe block (an old key gets an error naming its new place)
-    moved_keys: ClassVar[dict[str, str]] = {"tilt_deg": "probe.tilt_deg", "force_threshold_n": "probe.force_n"}
+class TeachParams(UsesTool):
+    """``pipeline teach --teach`` values; the sensor's yaw on the tool and the operator's gravity compensation
+    are the recipe's ``tool:`` block (:meth:`with_tool`)."""
+
+    #: keys that moved (an old key gets an error naming its new place: the probe block, the `tool:` block)
+    moved_keys: ClassVar[dict[str, str]] = moved_keys("teach")
 
     probe: ProbeParams = Field(default_factory=ProbeParams, description="the taught contact: tilt and force, "
                                "the same block as the executor's `probe:` (phase II probes as taught)")
@@ -90,7 +94,6 @@ class TeachParams(StrictModel):
     stale_timeout_s: float = Field(0.1, gt=0, le=5, description="time without a new sensor sample before a stop (s)")
     move_speed_m_s: float = Field(0.05, gt=0, le=0.5, description="speed of the moveL between points")
     tcp_to_horn_bottom_mm: float = Field(0.0, description="horn bottom centre along tool z from the TCP")
-    sensor_yaw_deg: float = Field(0.0, description="sensor x axis from the tool x axis, about tool z")
     tool_yaw_deg: float = Field(0.0, ge=-360, le=360, description="tool turned about its z axis (the horn "
                                 "axis) from x_tool = x_H while teaching: the executor meets the housing at any "
                                 "yaw (the side rule), so a model should be taught at several")
@@ -106,6 +109,11 @@ class TeachParams(StrictModel):
     seed: Seed = Field(0, description="seed (0..2**32-1) of the scripted non-point contacts and interferences")
     operator: OperatorParams = Field(default_factory=OperatorParams, description="--mode operator: force window, "
                                      "ready time, guiding speeds, the tool's mass for gravity compensation, view")
+
+    @property
+    def sensor_yaw_deg(self) -> float:
+        """The sensor's x axis from the tool's, about the tool z (``tool.sensor_yaw_deg``)."""
+        return self._tool.sensor_yaw_deg
 
 
 @dataclass
@@ -332,6 +340,7 @@ def sidecar(result: TeachResult, p: TeachParams, variant, pose: int | None, mode
                     if mode == "operator" else ""), "points": result.tare},
         "spacing_deg": p.spacing_deg,
         "params": p.model_dump(mode="json"),
+        "tool": p.tool.model_dump(mode="json"),
         "T_base_H_mm": np.asarray(T_base_H).tolist(),
         "skipped": result.skipped,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -108,7 +108,8 @@ def teach_phase2(phases, T_base_H: np.ndarray, p: TeachParams, hole_depth_mm: fl
         # rows in frames turned from the tool's: the label is θ seen from there, as phase II turns it back
         offsets = np.zeros(len(c.regressor_rows)) if c.regressor_offsets_deg is None else c.regressor_offsets_deg
         if c.regressor_offsets_deg is not None:
-            theta = theta_prime_deg(tcp, np.asarray(T_base_H, float), p.model_copy(update={"sensor_yaw_deg": 0.0}))
+            unturned = p.with_tool(p.tool.model_copy(update={"sensor_yaw_deg": 0.0}))
+            theta = theta_prime_deg(tcp, np.asarray(T_base_H, float), unturned)
         for i, row in enumerate(c.regressor_rows):
             W.append(row)
             th.append((theta - offsets[i]) % 360.0)

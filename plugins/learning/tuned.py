@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 from .angles import from_sincos, sincos_std_deg
 from .gp import matern32, pairwise_dist

@@ -7,8 +7,8 @@ from typing import Any
 from pydantic import Field
 
 from pipeline_core.errors import InfrastructureError, PipelineError, SafetyStop, StageFailed
+from pipeline_core.params import StrictModel
 from pipeline_core.transforms import T_to_pose
-from pipeline_core.variant import StrictModel
 
 #: ``result_code`` of a completed cycle that failed (stage failure or protective stop)
 RESULT_FAILED = 1

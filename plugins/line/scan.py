@@ -13,7 +13,7 @@ from typing import Any
 from pydantic import Field
 
 from pipeline_core.errors import IncompleteScan, InfrastructureError
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 
 class LineScanParams(StrictModel):

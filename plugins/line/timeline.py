@@ -6,7 +6,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 
 LANES = ("conveyor", "scanner", "pc", "robot")
 COLOURS = {"conveyor": "#8c8c8c", "scanner": "#4c72b0", "pc": "#dd8452"}

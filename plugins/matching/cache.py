@@ -51,7 +51,7 @@ def model_key(mesh: TriMesh, name: str, **build_kw) -> str:
 
 
 def save_model(model, path: Path, key: str = "") -> None:
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     from .model import SurfaceModel
 

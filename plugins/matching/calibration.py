@@ -84,7 +84,7 @@ def load_calibration(path: str | Path) -> np.ndarray:
 
 
 def save_calibration(path: str | Path, T_base_scanner: np.ndarray, info: dict) -> None:
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     doc = {"T_base_scanner": np.asarray(T_base_scanner).tolist(), "units": "mm", **info}
     write_atomic(Path(path), json.dumps(doc, indent=2) + "\n")

@@ -124,7 +124,7 @@ def match_cmd(model_path, scene_path, instances, json_out, units, model_units, r
     from rich.console import Console
     from rich.table import Table
 
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     doc = run_match(model_path, scene_path, instances, units, model_units, resolution, pitch, z_resolution,
                     min_score, seed, _parse_vec(up, "--up"), not no_plane, reference_scan=reference_scan)

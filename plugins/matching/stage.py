@@ -12,7 +12,7 @@ from pydantic import Field, field_validator, model_validator
 from pipeline_core.artifacts import Match, PartPoses
 from pipeline_core.errors import StageFailed
 from pipeline_core.inputfiles import FileRef
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 if TYPE_CHECKING:
     from .brace import InstanceMatch

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 
 class ProbeParams(StrictModel):

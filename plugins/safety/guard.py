@@ -33,7 +33,7 @@ from pydantic import Field, field_validator
 
 from pipeline_core.errors import SafetyStop, UserInputError
 from pipeline_core.interfaces import ForceTorqueSensor, WrenchSample
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 AXES = ("fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm")
 #: the rating a recipe is validated against before any backend exists (ATI Gamma SI-130-10, Table II);

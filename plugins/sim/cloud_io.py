@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 from pipeline_core.interfaces import ScanResult
 
 

@@ -14,7 +14,7 @@ from pipeline_core.limits import seed_type
 
 
 def _build(loaded, plugins, kinds, stack, seed):
-    from pipeline_core.engine import BackendContext
+    from pipeline_core.context import BackendContext
 
     recipe = loaded.recipe
     bctx = BackendContext(seed, loaded.recipe_dir, recipe.variant, stack, backend_params=dict(loaded.backend_params))

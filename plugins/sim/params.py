@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 TWO_PI = 2 * math.pi
 Vec3 = tuple[float, float, float]

@@ -56,7 +56,7 @@ def render_png(world, path: Path, width: int = 800, height: int = 600) -> str:
     try:
         import mujoco
 
-        from pipeline_core.engine import write_atomic
+        from pipeline_core.files import write_atomic
 
         with mujoco.Renderer(world.model, height, width) as r:
             r.update_scene(world.data, camera="overview")

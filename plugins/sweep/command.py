@@ -106,7 +106,7 @@ def sweep(recipe, trials, vary, seed, overrides, executor, address, jobs, batch,
     summary = summarize(rows, keys, {n: m.better for n, (m, _) in loaded.metrics.items()})
     summary.update({"executor": executor, "wall_s": wall, "trials_run_now": len(todo),
                     "trials_per_s": len(todo) / wall if wall > 0 and todo else None})
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_html(out / "summary.html", f"sweep of {recipe}", rows, summary, keys)

@@ -144,7 +144,7 @@ class Results:
                                                 f"now {meta.get(k)!r}")])
             self._recover()
         else:
-            from pipeline_core.engine import write_atomic
+            from pipeline_core.files import write_atomic
 
             write_atomic(self.meta_path, json.dumps(meta, indent=2) + "\n")
             write_atomic(self.path, ",".join(self.columns) + "\n")
@@ -164,7 +164,7 @@ class Results:
             good.append(line)
             self.done.add(int(row[0]))
         if len(good) != len(lines):
-            from pipeline_core.engine import write_atomic
+            from pipeline_core.files import write_atomic
 
             write_atomic(self.path, "".join(good))
 

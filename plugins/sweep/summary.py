@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 
 
 def _num(v: str) -> float | None:

@@ -4,7 +4,7 @@
 #   pipeline run recipes/hardware/gige_scan.yaml
 # On the line: set `device:` to the sensor's ID, serial or address, TriggerMode On with the encoder as
 # TriggerSource, and add the cell's plc: block (docs/hardware.md, "Laser profiler").
-schema_version: 2
+schema_version: 3
 name: gige_scan
 seed: 0
 variant:

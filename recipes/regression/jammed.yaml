@@ -1,7 +1,7 @@
 # Regression: a foreign body blocks the left housing's hole 0.5 mm below its opening. The horn cannot
 # seat; the run must end in a protective stop (never a forced insertion).
 extends: ../left_housing.yaml
-schema_version: 2
+schema_version: 3
 name: regression_jammed
 cell:
   robot:

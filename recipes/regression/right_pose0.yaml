@@ -1,7 +1,7 @@
 # Regression: the right housing in the paper's Pose 0, with the base recipe's scanner error.
 # Fails CI if the cell stops assembling it, slows down, pushes harder, or trips the guard.
 extends: ../right_housing.yaml
-schema_version: 2
+schema_version: 3
 name: regression_right_pose0
 cell:
   robot:

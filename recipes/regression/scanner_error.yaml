@@ -1,7 +1,7 @@
 # Regression: a larger scanner-to-robot calibration error (0.95 mm, 1° yaw) that the force strategy
 # (phases I-V) must absorb: the paper's "position errors caused by the 3D sensor".
 extends: ../left_housing.yaml
-schema_version: 2
+schema_version: 3
 name: regression_scanner_error
 cell:
   robot:

@@ -1,7 +1,7 @@
 # Regression: a new variant written as a recipe only (no new code): a smaller horn (8 mm) in a
 # housing hole of 8.15 mm (0.15 mm diametral clearance instead of the default 0.10 mm).
 extends: ../left_housing.yaml
-schema_version: 2
+schema_version: 3
 name: regression_small_horn
 variant:
   name: small_horn

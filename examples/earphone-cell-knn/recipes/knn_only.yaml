@@ -1,5 +1,5 @@
 # Uses only the example plugin's stage: no robot, so no guard is required.
-schema_version: 2
+schema_version: 3
 name: knn_only
 stages:
   - kind: regressor

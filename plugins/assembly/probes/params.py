@@ -12,7 +12,7 @@ from typing import Any
 from pydantic import Field
 
 from earphone_plugins.parts.probe import ProbeParams
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 
 class WobbleParams(StrictModel):
@@ -102,24 +102,6 @@ class LearnedParams(StrictModel):
                                         "the two tilts agree within this, else fall back")
 
 
-MOVED_FROM_FLAT = {
-    "probe_mode": "probe.mode",
-    "probe_tilt_deg": "probe.tilt_deg",
-    "probe_force_n": "probe.force_n",
-    "probe_tilt_speed_deg_s": "probe.tilt_speed_deg_s",
-    "probe_torque_point_tcp_mm": "probe.torque_point_tcp_mm",
-    "probe_settle_s": "probe.settle_s",
-    "probe_average_s": "probe.average_s",
-    "probe_directions_deg": "probe.tilt_steps.directions_deg",
-    "probe_via_flat": "probe.tilt_steps.via_flat",
-    "probe_flat_reference_each": "probe.tilt_steps.flat_reference_each",
-    "min_support_rise_mm": "probe.tilt_steps.min_support_rise_mm",
-    "reseat_settle_s": "probe.wobble.reseat_settle_s",
-    **{f"wobble_{k}": f"probe.wobble.{k}" for k in WobbleParams.model_fields if k != "reseat_settle_s"},
-}
-"""Keys of ``six_phase`` before the probe block (schema of 2026-12): old flat key -> its new place."""
-
-
 class PhaseIIProbe(ProbeParams):
     """Phase II's probing: the taught contact (``tilt_deg``, ``force_n``, shared with ``pipeline teach``), the
     strategy and its parameters."""
@@ -151,4 +133,4 @@ class PhaseIIProbe(ProbeParams):
                                     "registers, checked against its own model when the executor is built")
 
 
-__all__ = ["MOVED_FROM_FLAT", "LearnedParams", "PhaseIIProbe", "TiltStepsParams", "TwoTiltParams", "WobbleParams"]
+__all__ = ["LearnedParams", "PhaseIIProbe", "TiltStepsParams", "TwoTiltParams", "WobbleParams"]
