@@ -1,4 +1,4 @@
-# Shared base of the two assembly recipes (issue 6): scan -> match -> theta model -> six phases.
+# Shared base of the two assembly recipes: scan -> match -> theta model -> six phases.
 # Not run on its own (it has no side); see left_housing.yaml and right_housing.yaml.
 #   pipeline run recipes/left_housing.yaml
 #   pipeline run recipes/right_housing.yaml
@@ -54,6 +54,6 @@ stages:
   - {kind: regressor, plugin: gpr, name: theta, params: {model: models/right_phase2_gpr.npz}}
   # the horn nest is a fixture on the brace: grasp it where it is (brace origin + nest_xy_mm), use the
   # matcher's horn only for the bead angle. Phase II from the learning: two short tilts through the θ
-  # model, the wobble only when that prediction is uncertain (issue 14, docs/assembly.md)
+  # model, the wobble only when that prediction is uncertain (docs/assembly.md)
   - {kind: phase_executor, plugin: six_phase, name: assemble,
      params: {nest_base_mm: [450.0, 18.0, 0.0], probe: {mode: learned, fallback: wobble}}}

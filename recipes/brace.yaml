@@ -1,4 +1,4 @@
-# Assemble BOTH housings of one brace from one scan (issue 14, paper Fig. 3 and 4): the dispenser presents
+# Assemble BOTH housings of one brace from one scan (paper Fig. 3 and 4): the dispenser presents
 # one horn per housing in two nests inside the scanned area; the matcher finds both housings and both
 # horns (each horn's bead angle measured from the scan); the executor puts each horn where its side-rule
 # turn is smallest, each housing by its side's rule and its own θ model.

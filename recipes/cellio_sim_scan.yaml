@@ -1,6 +1,6 @@
 # The scan recipe with the line's Modbus side: every run starts the simulated master PLC,
 # slave PLC and UR registers as pymodbus servers on 127.0.0.1 (ephemeral ports) and the
-# scanner stage waits for the brace and drives the ball screw over TCP (issue 7).
+# scanner stage waits for the brace and drives the ball screw over TCP.
 #   pipeline run recipes/cellio_sim_scan.yaml
 extends: sim_scan.yaml
 schema_version: 3

@@ -1,4 +1,4 @@
-# The line (issue 14): a stream of braces through the real handshakes, both housings of every brace
+# The line: a stream of braces through the real handshakes, both housings of every brace
 # assembled from its one scan (recipes/brace.yaml), the conveyor exchanging braces in exchange_s.
 #   pipeline run recipes/line.yaml                       # 10 braces, 20 assemblies
 #   pipeline run recipes/line.yaml --set line.braces=3

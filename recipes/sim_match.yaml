@@ -1,4 +1,4 @@
-# Scan and match only (issue 4): the simulated laser scans the brace, surface_match finds both
+# Scan and match only: the simulated laser scans the brace, surface_match finds both
 # housings and the horn, reports their poses, scores and the side-rule rotation.
 #   pipeline run recipes/sim_match.yaml      -> runs/sim_match/report.json, extra.matches
 extends: sim_scan.yaml

@@ -1,4 +1,4 @@
-# Scan only: the simulated cell's laser passes over the brace (issue 3).
+# Scan only: the simulated cell's laser passes over the brace.
 #   pipeline run recipes/sim_scan.yaml
 #   pipeline scan recipes/sim_scan.yaml --out scan.ply [--render cell.png]
 # The robot backend sim_ur5 carries the world: brace, housing poses (pose0/1/2 + perturbation),

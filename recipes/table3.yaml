@@ -1,4 +1,4 @@
-# Table III reproduction (issue 5): teach on Pose 0 at 8 deg, test on Poses 0, 1, 2 at 15 deg.
+# Table III reproduction: teach on Pose 0 at 8 deg, test on Poses 0, 1, 2 at 15 deg.
 #   pipeline table3 recipes/table3.yaml                 # analytic contact model (docs/learning.md)
 #   pipeline table3 recipes/table3_sim.yaml --source cell   # taught in the simulated cell
 # The regressor stages name the methods compared; each loads its model file (made by

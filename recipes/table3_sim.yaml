@@ -1,4 +1,4 @@
-# Table III in the simulated cell (issue 5): `pipeline teach` on sim_ur5 + sim_gamma, the housing
+# Table III in the simulated cell: `pipeline teach` on sim_ur5 + sim_gamma, the housing
 # located by the laser scan and the surface matcher, as the paper does (Section IV-B).
 #   pipeline table3 recipes/table3_sim.yaml --source cell      # teaches 4 sets, then evaluates
 #   pipeline teach recipes/table3_sim.yaml --out pose0.csv --pose 0

@@ -1,4 +1,4 @@
-# Scan only, from a real GigE Vision laser profiler, or from the emulator (issue 15):
+# Scan only, from a real GigE Vision laser profiler, or from the emulator:
 #   pipeline serve gige-fake &                                  # Aravis's emulator dressed as the C5
 #   pipeline scan recipes/hardware/gige_scan.yaml --out scan/   # scan.ply, profiles.npz, scan.json
 #   pipeline run recipes/hardware/gige_scan.yaml
