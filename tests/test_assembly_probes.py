@@ -11,24 +11,35 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from assembly_helpers import TOOL_DOWN, FixedPredictor, RimContact, ScriptedRobot, ScriptedSensor, scripted_ctx
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from assembly_helpers import (
+    TOOL_DOWN,
+    FixedPredictor,
+    RimContact,
+    ScriptedRobot,
+    ScriptedSensor,
+    probe_strategies,
+    scripted_ctx,
+    six_phase_params,
+)
+from probe_fixture_plugin import FixedGuess, OutsidePlugin
+from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
-from earphone_plugins.assembly.motion import ControlLoop, pose_R
+from earphone_plugins.assembly.control_loop import ControlLoop, pose_R
 from earphone_plugins.assembly.params import SixPhaseParams
 from earphone_plugins.assembly.phases import PhaseError, Phases
-from earphone_plugins.assembly.probes.base import ContactEstimate, ProbeStrategy, strategies_of
+from earphone_plugins.assembly.probes.contract import ProbeStrategy
+from earphone_plugins.assembly.probes.registry import STRATEGIES
 from earphone_plugins.assembly.probes.two_tilt import theta_from_tilts, turn_wrench_z
 from pipeline_core import hookimpl
-from pipeline_core.errors import PluginError, UserInputError
-from pipeline_core.plugins import load_plugins
+from pipeline_core.errors import PluginError
+from pipeline_core.plugins import get_plugins, load_plugins
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _probe(**kw):
-    return SixPhaseParams().probe.model_copy(update=kw)
+    return six_phase_params().probe.model_copy(update=kw)
 
 
 def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
@@ -40,10 +51,10 @@ def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
     robot = ScriptedRobot([0.0, 0.0, 0.0005, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole_xy, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path)
-    p = params or SixPhaseParams()
+    p = params or six_phase_params()
     p = p.with_tool(p.tool.model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)}))
     loop = ControlLoop(ctx, ctx.guard, p)
-    ph = Phases(loop, p, ctx)
+    ph = Phases(loop, p, ctx, probe_strategies())
     ph.approach(np.zeros(3), hole_depth_mm=3.0)
     return robot, ctx, loop, ph
 
@@ -55,7 +66,7 @@ def _err(a, b):
 @pytest.mark.parametrize("theta_true", [0.0, 145.0, 250.0])
 @pytest.mark.parametrize("e_mm", [0.4, 1.2])
 def test_two_tilt_finds_theta_from_two_point_contacts(tmp_path, theta_true, e_mm):
-    p = SixPhaseParams(probe=_probe(mode="two_tilt"))
+    p = six_phase_params(probe=_probe(mode="two_tilt"))
     robot, ctx, loop, ph = _rim_cell(tmp_path, theta_true, e_mm, p)
     t0 = robot.robot_time_s()
     est = ph.estimate_theta(FixedPredictor([(theta_true + 3.0, 6.0)]))
@@ -74,8 +85,8 @@ def test_two_tilt_finds_theta_from_two_point_contacts(tmp_path, theta_true, e_mm
 
 def test_two_tilt_refused_falls_back_to_the_wobble(tmp_path):
     # no contact counts as an end of the supported arc: the two-tilt estimate is refused, the wobble decides
-    never = SixPhaseParams().probe.two_tilt.model_copy(update={"min_swing_deg": 89.0})
-    p = SixPhaseParams(probe=_probe(mode="two_tilt", fallback="wobble", two_tilt=never))
+    never = six_phase_params().probe.two_tilt.model_copy(update={"min_swing_deg": 89.0})
+    p = six_phase_params(probe=_probe(mode="two_tilt", fallback="wobble", two_tilt=never))
     robot, ctx, loop, ph = _rim_cell(tmp_path, 60.0, 0.8, p)
     model = FixedPredictor([(62.0, 8.0), (62.0, 8.0)])
     est = ph.estimate_theta(model)
@@ -88,14 +99,14 @@ def test_two_tilt_refused_falls_back_to_the_wobble(tmp_path):
 
 
 def test_two_tilt_without_a_hole_is_uncertain_and_says_why(tmp_path):
-    p = SixPhaseParams(probe=_probe(mode="two_tilt"), max_reprobes=1)
+    p = six_phase_params(probe=_probe(mode="two_tilt"), max_reprobes=1)
     robot, ctx, loop, ph = _rim_cell(tmp_path, 0.0, params=p, hole=False)
     with pytest.raises(PhaseError, match=r"set 1 \(two_tilt, tilt 3.0°\).*set 2 \(two_tilt, tilt 4.5°\)"):
         ph.estimate_theta(FixedPredictor([(0.0, 2.0), (0.0, 2.0)]))
 
 
 def test_two_tilt_geometry_on_known_contact_points():
-    tt = SixPhaseParams().probe.two_tilt
+    tt = six_phase_params().probe.two_tilt
     at = lambda deg, r=5.0: r * np.array([np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))])
     # hole towards 30°, ends of the supported arc at 30 ± 92°: tilt A (60°) rocks onto 122°, tilt B (-8°) onto -62°
     th, sd, text, fig = theta_from_tilts(60.0, at(122.0), 30.0 + 92.0 - 180.0 + 50.0, at(-62.0), 5.0, tt)
@@ -124,66 +135,41 @@ def test_a_rim_contact_turned_about_the_axis_is_the_contact_elsewhere_on_the_rim
 # ----------------------------------------------------------------------------- the open registry
 
 
-class GuessParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    theta_deg: float = Field(ge=0, lt=360)
-
-
-class FixedGuess:
-    """An outside plugin's strategy: no motion, a fixed contact estimate (the horn stays flat)."""
-
-    def __init__(self, options: GuessParams):
-        self.theta = options.theta_deg
-        self.calls = 0
-
-    def probe(self, motion, R_flat, tilt_deg, attempt) -> ContactEstimate:
-        self.calls += 1
-        motion.loop.hold(0.004)  # moves only through the primitives: two guarded cycles
-        return ContactEstimate(self.theta, 5.0, np.full(6, np.nan), True, "guessed", {"guess_calls": self.calls})
-
-
-class OutsidePlugin:
-    @hookimpl
-    def pipeline_register_probe_strategies(self, register):
-        register.strategy("fixed_guess", factory=FixedGuess, params=GuessParams, description="a fixed θ")
-
-
 def test_an_outside_plugins_strategy_is_registered_and_chosen(tmp_path):
     plugins = load_plugins(extra=[("outside", OutsidePlugin())])
-    strategies = strategies_of(plugins.pm)
-    assert {"wobble", "tilt_steps", "two_tilt", "fixed_guess"} <= set(strategies.keys())
-    assert strategies.info("fixed_guess").provider == "outside (local)"
-    assert strategies.info("wobble").provider.startswith("assembly (earphone-cell ")
+    strategies = plugins.registry.table(STRATEGIES)
+    assert {"wobble", "tilt_steps", "two_tilt", "fixed_guess"} <= set(strategies)
+    assert strategies["fixed_guess"].provider == "outside (local)"
+    assert strategies["wobble"].provider.startswith("assembly (earphone-cell ")
     # the recipe's params, validated against this plugin set: the outside key and its options are accepted
     model = plugins.registry.stage("phase_executor", "six_phase").params
-    params = model.model_validate({"probe": {"mode": "fixed_guess", "options": {"theta_deg": 33.0}}})
+    params = model.model_validate({"probe": {"mode": "fixed_guess", "fixed_guess": {"theta_deg": 33.0}}})
     with pytest.raises(ValidationError, match="did you mean 'fixed_guess'"):
-        model.model_validate({"probe": {"mode": "fixed_gues", "options": {"theta_deg": 33.0}}})
+        model.model_validate({"probe": {"mode": "fixed_gues", "fixed_guess": {"theta_deg": 33.0}}})
     with pytest.raises(ValidationError, match="theta_deg"):
-        model.model_validate({"probe": {"mode": "fixed_guess", "options": {"theta_deg": 400}}})
+        model.model_validate({"probe": {"mode": "fixed_guess", "fixed_guess": {"theta_deg": 400}}})
     # the stage factory of that plugin set builds an executor that knows the strategy; phase II uses it
     robot, ctx, loop, _ = _rim_cell(tmp_path, 120.0)
     executor = plugins.registry.stage("phase_executor", "six_phase").factory(params, ctx)
-    assert "fixed_guess" in executor.strategies.infos
+    assert "fixed_guess" in executor.strategies
     ph = Phases(loop, params, ctx, executor.strategies)
     est = ph.estimate_theta(FixedPredictor([(0.0, 180.0)]))  # the regressor abstains: the guess decides
     assert est["probe_mode"] == "fixed_guess" and est["theta_deg"] == pytest.approx(33.0) and est["guess_calls"] == 1
     assert isinstance(ph.strategy("fixed_guess"), ProbeStrategy)
 
 
-def test_the_installed_plugin_set_does_not_know_an_outside_strategy(tmp_path):
-    robot, ctx, loop, _ = _rim_cell(tmp_path, 120.0)
-    from earphone_plugins.assembly.executor import SixPhaseExecutor
-
-    with pytest.raises(UserInputError) as ei:
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(mode="fixed_guess")), ctx)
-    msg = str(ei.value.issues[0])
-    assert "probe.mode" in msg and "no probe strategy 'fixed_guess'" in msg
-    assert "registered: learned, tilt_steps, two_tilt, wobble" in msg
-    with pytest.raises(UserInputError, match="did you mean 'two_tilt'"):
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(fallback="two_tilts")), ctx)
-    with pytest.raises(UserInputError, match="takes no options"):
-        SixPhaseExecutor(SixPhaseParams(probe=_probe(options={"x": 1})), ctx)
+def test_the_installed_plugin_set_does_not_know_an_outside_strategy():
+    with pytest.raises(ValidationError) as ei:
+        six_phase_params(probe={"mode": "fixed_guess"})
+    msg = str(ei.value)
+    assert "probe.mode" in msg and "unknown probe strategy 'fixed_guess'" in msg
+    assert "installed: learned, tilt_steps, two_tilt, wobble" in msg
+    with pytest.raises(ValidationError, match="did you mean 'two_tilt'"):
+        six_phase_params(probe={"fallback": "two_tilts"})
+    with pytest.raises(ValidationError, match="probe.fixed_guess"):  # no such strategy, no such block
+        six_phase_params(probe={"fixed_guess": {"theta_deg": 33.0}})
+    with pytest.raises(ValidationError, match="the block named by its key, probe.wobble"):
+        six_phase_params(probe={"mode": "wobble", "options": {"rev_s": 1.0}})
 
 
 def test_a_strategy_key_registered_twice_names_both_plugins():
@@ -233,9 +219,36 @@ def test_an_unknown_probe_mode_is_refused_at_validation_with_the_closest_key(tmp
     assert r.returncode == 2
     out = r.stdout + r.stderr
     assert ":7:" in out
-    assert "stages.4.params.probe.mode: Value error, no probe strategy 'wobbel'; did you mean 'wobble'?" in out
+    assert "stages.4.params.probe.mode: Value error, unknown probe strategy 'wobbel'; did you mean 'wobble'?" in out
     ok = _validate(_recipe(tmp_path, "probe: {mode: two_tilt, fallback: wobble, tilt_deg: 3.0}\n"))
     assert ok.returncode == 0, ok.stdout + ok.stderr
+
+
+@pytest.mark.parametrize(("block", "where", "why"), [
+    ("wobble: {rev_s: 50}", "probe.wobble.rev_s", "less than or equal to 20 (got 50)"),
+    ("fixed_guess: {theta_deg: 400}", "probe.fixed_guess.theta_deg", "less than 360 (got 400)"),
+])
+def test_a_plugins_strategy_and_a_built_in_one_validate_their_blocks_alike(tmp_path, block, where, why):
+    """The built-in wobble and the outside plugin's fixed_guess (tests/probe_fixture_plugin.py) each registered
+    their params model; a recipe's bad option in either block is refused when the recipe is loaded, at its own
+    line and column, in the same words."""
+    from pipeline_core.recipe import RecipeError, load_recipe
+
+    plugins = load_plugins(extra=[("outside", OutsidePlugin())])
+    mode = block.split(":")[0]
+    path = _recipe(tmp_path, f"probe:\n  mode: {mode}\n  {block}\n")
+    with pytest.raises(RecipeError) as ei:
+        load_recipe(path, plugins.registry, [])
+    line = path.read_text().splitlines()[8]  # line 9: the block; the error points at the bad value
+    col = line.index(block.split(": ")[-1].strip("}")) + 1
+    assert f"{path}:9:{col}: stages.4.params.{where}: Input should be {why}" in str(ei.value)
+    good = _recipe(tmp_path, f"probe:\n  mode: {mode}\n  {block.replace('50', '1.5').replace('400', '40')}\n")
+    params = load_recipe(good, plugins.registry, []).stage_params[4]
+    assert type(getattr(params.probe, mode)) is plugins.registry.table(STRATEGIES)[mode].params  # its own model
+    # the installed plugin set knows no fixed_guess: neither the mode nor the block
+    if mode == "fixed_guess":
+        with pytest.raises(RecipeError, match="unknown probe strategy 'fixed_guess'"):
+            load_recipe(good, get_plugins().registry, [])
 
 
 def test_the_taught_contact_is_one_model_for_teach_and_the_executor():

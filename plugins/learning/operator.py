@@ -125,7 +125,7 @@ class Compensator:
     wrench in the sensor frame, and at the TCP (tool axes)."""
 
     def __init__(self, tool: ToolSpec):
-        from earphone_plugins.assembly.motion import gravity_wrench
+        from earphone_plugins.assembly.control_loop import gravity_wrench
 
         self._gravity = gravity_wrench
         self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(tool.sensor_yaw_deg))
