@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import replace
@@ -13,8 +14,10 @@ from typing import Any
 
 from .artifacts import StageArtifacts
 from .context import BackendContext, RunContext, RunState
+from .ending import Signals, describe, ending_of, remove_stale_temps, run_end_hooks
 from .errors import (
     EXIT_FAILED,
+    EXIT_INFRA,
     EXIT_OK,
     ArtifactAccessError,
     InfrastructureError,
@@ -28,6 +31,8 @@ from .plugins import Plugins
 from .recipe import LoadedRecipe
 from .report import REPORT_SCHEMA_VERSION, build_report, finite
 
+#: ``ending.run_end_hooks`` of the report.json written before the run-end hooks (the final one drops it)
+HOOKS_UNFINISHED = "not finished: the process ended while they ran"
 #: the context types are in :mod:`pipeline_core.context`; reached from here too
 __all__ = ["REPORT_SCHEMA_VERSION", "BackendContext", "Engine", "RunContext", "RunState", "write_atomic"]
 
@@ -54,6 +59,7 @@ class Engine:
         self.plugins = plugins
         self.out_dir = Path(out_dir)
         self.seed = loaded.recipe.seed if seed is None else seed
+        self._during = "start (backends)"
 
     def build_backends(self, stack: contextlib.ExitStack) -> dict[str, Any]:
         """Build every configured backend; each is closed by ``stack``. Public for tools
@@ -78,7 +84,12 @@ class Engine:
 
     def run(self) -> tuple[int, dict[str, Any]]:
         """Run the recipe (one cycle, or one per brace in line mode); return (exit code, report).
-        Writes ``out_dir/report.json`` atomically."""
+        Writes ``out_dir/report.json`` atomically, however the run ends (:mod:`.ending`): a stage failure, a
+        fault, any exception, SIGTERM, SIGHUP or SIGINT; not bad input found mid-run (exit 2)."""
+        with Signals() as signals:
+            return self._run(signals)
+
+    def _run(self, signals: Signals) -> tuple[int, dict[str, Any]]:
         recipe = self.loaded.recipe
         hook = self.plugins.pm.hook
         ctx: RunContext | None = None
@@ -88,27 +99,36 @@ class Engine:
         self._stage_objects = {}
         line = recipe.line
         first = line.first_brace if line is not None else 0
+        self._during = "start (backends)"
         try:
             with contextlib.ExitStack() as stack:
-                backends = self.build_backends(stack)
-                ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
-                                 state=RunState(cycle_index=first), human_report=self.human_report,
-                                 run_options=self.run_options)
-                if recipe.guard is not None:
-                    ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
-                    ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
-                hook.pipeline_run_start(context=ctx)
-                ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
-                for i in range(line.braces if line is not None else 1):
-                    if i:
-                        ctx.cycles.append(ctx.state)
-                        ctx.state = RunState(cycle_index=first + i)
-                    failed = self._run_cycle(ctx, line is not None)
-                    if failed is not None and (isinstance(failed, SafetyStop) or line is None
-                                               or line.on_failure == "stop"):
-                        raise failed
-                if ctx.state.success is None:
-                    ctx.state.success = True
+                try:
+                    remove_stale_temps(self.out_dir)
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(self.out_dir / "report.json")  # a previous run's: never taken for this one's
+                    backends = self.build_backends(stack)
+                    ctx = RunContext(self.loaded, self.out_dir, self.seed, backends, MappingProxyType({}),
+                                     state=RunState(cycle_index=first), human_report=self.human_report,
+                                     run_options=self.run_options)
+                    if recipe.guard is not None:
+                        ginfo = self.plugins.registry.stage("safety_guard", recipe.guard.plugin)
+                        ctx.guard = ginfo.factory(self.loaded.guard_params, ctx)
+                    self._during = "start (run-start hooks)"
+                    hook.pipeline_run_start(context=ctx)
+                    ctx.live.publish("run_start", recipe=recipe.name, braces=line.braces if line else 1)
+                    for i in range(line.braces if line is not None else 1):
+                        if i:
+                            ctx.cycles.append(ctx.state)
+                            ctx.state = RunState(cycle_index=first + i)
+                        failed = self._run_cycle(ctx, line is not None)
+                        if failed is not None and (isinstance(failed, SafetyStop) or line is None
+                                                   or line.on_failure == "stop"):
+                            raise failed
+                    if ctx.state.success is None:
+                        ctx.state.success = True
+                    self._during = "closing the backends"
+                finally:
+                    signals.defer()  # closing the backends (the PLC told the job's result) is never cut short
         except (StageFailed, SafetyStop) as exc:
             error, code = exc, EXIT_FAILED
             if ctx:
@@ -117,19 +137,39 @@ class Engine:
             raise  # bad input found mid-run (a data file): exit 2, no report written
         except PipelineError as exc:
             error, code = exc, exc.exit_code
-        except KeyboardInterrupt as exc:
-            error, code = exc, 130
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a signal (RunInterrupted), any error: reported
+            error, code = exc, EXIT_INFRA
         if ctx is not None:
             ctx.cycles.append(ctx.state)
             if any(c.success is False for c in ctx.cycles) and code == EXIT_OK:
                 code = EXIT_FAILED
         report = build_report(self.loaded, self.seed, ctx, error, time.perf_counter() - t_run)
+        report["ending"] = ending_of(error, signals.first, code, self._during)
+        report["failure"] = describe(report["ending"]) or report["failure"]
         if ctx is not None:
-            ctx.stage = None
-            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
-            hook.pipeline_run_end(context=ctx, report=report)
-        write_atomic(self.out_dir / "report.json", json.dumps(finite(report), indent=2, sort_keys=False) + "\n")
+            # written before the run-end hooks too, so a SIGKILL while they draw leaves a complete report
+            report["exit_code"] = report["ending"]["exit_code"]
+            self._write_report({**report, "ending": {**report["ending"], "run_end_hooks": HOOKS_UNFINISHED}})
+            if signals.first is not None:
+                ctx.human_report = False  # stopped from outside: end now, no plots or recording
+            report = self._run_end(ctx, report, signals)
+        code = report["exit_code"] = report["ending"]["exit_code"]
+        remove_stale_temps(self.out_dir)  # a report writer's child killed mid-write
+        self._write_report(report)
         return code, report
+
+    def _write_report(self, report: dict[str, Any]) -> None:
+        write_atomic(self.out_dir / "report.json", json.dumps(finite(report), indent=2, sort_keys=False) + "\n")
+
+    def _run_end(self, ctx: RunContext, report: dict[str, Any], signals: Signals) -> dict[str, Any]:
+        """The run-end hooks, as :func:`.ending.run_end_hooks` runs them."""
+        ctx.stage = None
+
+        def call() -> None:
+            ctx.live.publish("run_end", success=report["success"], failure=report["failure"])
+            self.plugins.pm.hook.pipeline_run_end(context=ctx, report=report)
+
+        return run_end_hooks(report, signals, call)
 
     def _run_cycle(self, ctx: RunContext, line_mode: bool) -> StageFailed | SafetyStop | None:
         """One pass of the stage chain on ``ctx.state``, then ``pipeline_cycle_end``. In line mode a failed
@@ -177,6 +217,7 @@ class Engine:
         base = self.plugins.registry.stage(ref.kind, ref.plugin)
         info = replace(base, instance_name=ref.key, instance_params=params)
         view = StageArtifacts(store, ref.key, info.consumes, info.produces)
+        self._during = f"stage {ref.key}"  # what report.json's ending names if the run ends here
         ctx.stage, ctx.artifacts = info, view
         hook.pipeline_stage_start(stage=info, context=ctx)
         ctx.live.publish("stage_start", stage=ref.key, kind=ref.kind, brace=ctx.cycle_index)
@@ -208,6 +249,8 @@ class Engine:
 
     def _cycle_end(self, ctx: RunContext, exc: BaseException | None) -> None:
         """``pipeline_cycle_end`` with the outcome so far, backends still up."""
+        if exc is None:
+            self._during = "the cycle-end hooks"
         if exc is None:
             success, failure = ctx.state.success is not False, ctx.state.failure
         elif isinstance(exc, StageFailed):

@@ -9,25 +9,28 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from .ending import make_temp
+
 
 def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written."""
+    """Write ``path`` via a temporary file in the same folder and ``os.replace``: never half-written; a
+    temporary a SIGKILL left is removed later (:func:`atomic_output`)."""
     with atomic_output(path) as tmp, open(tmp, "wb" if isinstance(data, bytes) else "w") as fh:
         fh.write(data)
 
 
 @contextlib.contextmanager
-def atomic_output(path: Path, suffix: str = "") -> Iterator[Path]:
+def atomic_output(path: Path) -> Iterator[Path]:
     """A temporary path next to ``path`` to write by any means (a library that wants a file name); it
-    becomes ``path`` when the block ends without an error and is removed otherwise."""
+    becomes ``path`` when the block ends without an error and is removed otherwise. Its name carries this
+    process's pid: one a SIGKILL left is removed later (:mod:`.ending`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    fd, tmp = make_temp(path)
     os.close(fd)
     try:
         yield Path(tmp)
