@@ -24,7 +24,7 @@ from pipeline_core import hookimpl
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = """extends: {base}
-schema_version: 2
+schema_version: 3
 name: bench_peers
 stages:
   - {{kind: matcher, plugin: surface_match, name: match, params: {{min_score: 0.9, ambiguity_max: 0.985}}}}

@@ -1,16 +1,24 @@
-# Shared base of the two assembly recipes (issue 6): scan -> match -> theta model -> six phases.
+# Shared base of the two assembly recipes: scan -> match -> theta model -> six phases.
 # Not run on its own (it has no side); see left_housing.yaml and right_housing.yaml.
 #   pipeline run recipes/left_housing.yaml
 #   pipeline run recipes/right_housing.yaml
 # The scanner's calibration error (cell.robot.params.scene.scanner_calibration_error) is the
 # paper's "position error caused by the 3D sensor": the matched hole is off by about 0.6 mm,
 # so phase I lands on the rim and phases II-V correct it (docs/assembly.md).
-schema_version: 2
+schema_version: 3
 name: base
 seed: 1
 variant:
   name: default
   side: left
+# the gripper with its horn below the F/T sensor, and the sensor's mounting: read by the executor
+# (gravity compensation, wrench frames) and by `pipeline teach` alike
+tool:
+  mass_kg: 0.353
+  com_in_sensor_mm: [0.0, 0.0, 30.0]
+  tcp_in_sensor_mm: [0.0, 0.0, 60.0]
+  sensor_yaw_deg: 0.0
+  sensor_wrench_sign: 1
 cell:
   robot:
     plugin: sim_ur5
@@ -47,6 +55,6 @@ stages:
   - {kind: regressor, plugin: gpr, name: theta, params: {model: models/right_phase2_gpr.npz}}
   # the horn nest is a fixture on the brace: grasp it where it is (brace origin + scene.nest_xy_mm), use the
   # matcher's horn only for the bead angle. Phase II from the learning: two short tilts through the θ
-  # model, the wobble only when that prediction is uncertain (issue 14, docs/assembly.md)
+  # model, the wobble only when that prediction is uncertain (docs/assembly.md)
   - {kind: phase_executor, plugin: six_phase, name: assemble,
      params: {nest_base_mm: [450.0, 18.0, 0.0], probe: {mode: learned, fallback: wobble}}}

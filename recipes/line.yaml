@@ -1,4 +1,4 @@
-# The line (issue 14): a stream of braces through the real handshakes, both housings of every brace
+# The line: a stream of braces through the real handshakes, both housings of every brace
 # assembled from its one scan (recipes/brace.yaml), the conveyor exchanging braces in exchange_s.
 #   pipeline run recipes/line.yaml                       # 10 braces, 20 assemblies
 #   pipeline run recipes/line.yaml --set line.braces=3
@@ -6,7 +6,7 @@
 # report.json's `line` object has the takt, the intervals, each assembly's cycle and the failures with their
 # replay commands; OUT/line_timeline.png the timeline of one brace (docs/line.md).
 extends: brace.yaml
-schema_version: 2
+schema_version: 3
 name: line
 line:
   braces: 10

@@ -1,10 +1,10 @@
-# Scan only: the simulated cell's laser passes over the brace (issue 3).
+# Scan only: the simulated cell's laser passes over the brace.
 #   pipeline run recipes/sim_scan.yaml
 #   pipeline scan recipes/sim_scan.yaml --out scan.ply [--render cell.png]
 # The robot backend sim_ur5 carries the world; its scene: block holds the brace, the housing poses
 # (pose0/1/2 + perturbation), the horn in its nest and the scanner mount with its calibration error
 # (docs/simulation.md).
-schema_version: 2
+schema_version: 3
 name: sim_scan
 seed: 3
 variant:

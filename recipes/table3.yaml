@@ -1,10 +1,10 @@
-# Table III reproduction (issue 5): teach on Pose 0 at 8 deg, test on Poses 0, 1, 2 at 15 deg.
+# Table III reproduction: teach on Pose 0 at 8 deg, test on Poses 0, 1, 2 at 15 deg.
 #   pipeline table3 recipes/table3.yaml                 # analytic contact model (docs/learning.md)
 #   pipeline table3 recipes/table3_sim.yaml --source cell   # taught in the simulated cell
 # The regressor stages name the methods compared; each loads its model file (made by
 # `pipeline train`, or `pipeline table3 ... --update-models`), so `pipeline run` publishes
 # theta_model (the last stage's) like any recipe.
-schema_version: 2
+schema_version: 3
 name: table3
 seed: 5
 variant:

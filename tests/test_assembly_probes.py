@@ -51,7 +51,8 @@ def _rim_cell(tmp_path, theta_true_deg, e_mm=0.8, params=None, hole=True):
     robot = ScriptedRobot([0.0, 0.0, 0.0005, *TOOL_DOWN[3:]])
     sensor = ScriptedSensor(robot, [RimContact(hole_xy, stiffness_n_per_mm=300.0)])
     ctx = scripted_ctx(robot, sensor, tmp_path)
-    p = (params or six_phase_params()).model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)})
+    p = params or six_phase_params()
+    p = p.with_tool(p.tool.model_copy(update={"tcp_in_sensor_mm": (0.0, 0.0, 0.0)}))
     loop = ControlLoop(ctx, ctx.guard, p)
     ph = Phases(loop, p, ctx, probe_strategies())
     ph.approach(np.zeros(3), hole_depth_mm=3.0)
@@ -189,7 +190,7 @@ def _recipe(tmp_path, params: str) -> Path:
     path = tmp_path / "r.yaml"
     path.write_text(textwrap.dedent(f"""\
         extends: {ROOT / 'recipes' / 'right_housing.yaml'}
-        schema_version: 2
+        schema_version: 3
         name: probe_keys
         stages:
           - name: assemble

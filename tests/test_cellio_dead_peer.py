@@ -74,7 +74,7 @@ class Probe:
         self.errors.append(error)
 
 
-RECIPE = """schema_version: 2
+RECIPE = """schema_version: 3
 name: dead-peer
 cell:
   line_scanner: {plugin: tiny_scanner}

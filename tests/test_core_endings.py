@@ -220,7 +220,7 @@ def test_sigkill_while_the_report_is_drawn_leaves_no_writer_and_the_next_run_cle
     Path(stale).rename(out / Path(stale).name.replace(f".{os.getpid()}.", ".999999999."))
     assert temp_files(out)
     recipe = tmp_path / "grid.yaml"
-    recipe.write_text("schema_version: 2\nname: grid\nstages:\n  - {kind: scanner, plugin: grid_scan}\n")
+    recipe.write_text("schema_version: 3\nname: grid\nstages:\n  - {kind: scanner, plugin: grid_scan}\n")
     code, _ = Engine(load_recipe(recipe, fixture_plugins.registry), fixture_plugins, out).run()
     assert code == 0 and temp_files(out) == []
 

@@ -13,7 +13,7 @@ from earphone_plugins.sim.backends import make_sim_plc
 from earphone_plugins.sim.plc.cell import SimPlcLink
 from earphone_plugins.sim.plc.conveyor import ConveyorSimPlcLink
 from earphone_plugins.sim.plc.params import SimBehaviour, SimPlcParams
-from pipeline_core.engine import BackendContext
+from pipeline_core.context import BackendContext
 from pipeline_core.recipe import LineBlock
 from pipeline_core.variant import Variant
 

@@ -41,7 +41,7 @@ def _draw_in_child(run) -> int | None:
         for sig in HANDLED_SIGNALS:  # not the run's handlers: a signal to the process group ends the child
             signal.signal(sig, signal.SIG_DFL)
         die_with_parent(parent)  # a killed run's child writes nothing more into its folder
-        from pipeline_core.engine import write_atomic
+        from pipeline_core.files import write_atomic
 
         images = make_plots(run)
         for name, data in images.items():

@@ -68,7 +68,7 @@ def register_six_phase(register) -> None:
     def factory(params, ctx):
         from .executor import SixPhaseExecutor
 
-        return SixPhaseExecutor(params, ctx, strategies)
+        return SixPhaseExecutor(params.with_tool(ctx.tool), ctx, strategies)
 
     register.stage(
         "phase_executor",

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline_core.engine import write_atomic
+from pipeline_core.files import write_atomic
 
 from .angles import err_deg
 from .dataset import Dataset

@@ -33,6 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline_core import transforms as tf
 from pipeline_core.errors import UserInputError
+from pipeline_core.tool import ToolSpec
 
 from .teach_params import OperatorParams
 
@@ -106,14 +107,14 @@ class Compensator:
     """Tare offset and the tool's gravity change since the tare, per pose (as the executor): the contact
     wrench in the sensor frame, and at the TCP (tool axes)."""
 
-    def __init__(self, op: OperatorParams, sensor_yaw_deg: float):
+    def __init__(self, tool: ToolSpec):
         from earphone_plugins.assembly.teaching import gravity_wrench
 
         self._gravity = gravity_wrench
-        self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(sensor_yaw_deg))
-        self.mass = op.tool_mass_kg
-        self.com_tool = self.R_tool_sensor.apply(np.asarray(op.tool_com_sensor_mm, float) / 1000.0)
-        self.tcp_tool = self.R_tool_sensor.apply(np.asarray(op.tcp_in_sensor_mm, float) / 1000.0)
+        self.R_tool_sensor = Rotation.from_euler("z", np.deg2rad(tool.sensor_yaw_deg))
+        self.mass = tool.mass_kg
+        self.com_tool = self.R_tool_sensor.apply(np.asarray(tool.com_in_sensor_mm, float) / 1000.0)
+        self.tcp_tool = self.R_tool_sensor.apply(np.asarray(tool.tcp_in_sensor_mm, float) / 1000.0)
         self.offset = np.zeros(6)
         self.R_tare: Rotation | None = None
 
@@ -149,7 +150,7 @@ class OperatorSession:
         self.console = console
         self.force_n = float(force_n if force_n is not None else p.probe.force_n)
         self.dt = float(getattr(self.robot, "control_period_s", 0.002))
-        self.comp = Compensator(op, p.sensor_yaw_deg)
+        self.comp = Compensator(p.tool)
         self.frames: list[dict] = []  # what the live view showed, at view_rate_hz (tests, the sidecar)
         self.live: Live | None = None  # operator_teach's live view, when there is a console
         self.periods = 0

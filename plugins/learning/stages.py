@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import Field, model_validator
 
 from pipeline_core.inputfiles import FileRef
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 from .contract import Method
 from .registry import THETA_METHODS

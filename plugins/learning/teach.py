@@ -278,6 +278,7 @@ def sidecar(result: TeachResult, p: TeachParams, variant, pose: int | None, mode
                     if mode == "operator" else ""), "points": result.tare},
         "spacing_deg": p.spacing_deg,
         "params": p.model_dump(mode="json"),
+        "tool": p.tool.model_dump(mode="json"),
         "T_base_H_mm": np.asarray(T_base_H).tolist(),
         "skipped": result.skipped,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -56,7 +56,7 @@ def model_key(mesh: TriMesh, name: str, **build_kw) -> str:
 
 
 def save_model(built: model.SurfaceModel, path: Path, key: str = "") -> None:
-    from pipeline_core.engine import write_atomic
+    from pipeline_core.files import write_atomic
 
     arrays = {f.name: getattr(built, f.name) for f in fields(model.SurfaceModel)
               if isinstance(getattr(built, f.name), np.ndarray)}

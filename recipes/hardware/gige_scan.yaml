@@ -1,10 +1,10 @@
-# Scan only, from a real GigE Vision laser profiler, or from the emulator (issue 15):
+# Scan only, from a real GigE Vision laser profiler, or from the emulator:
 #   pipeline serve gige-fake &                                  # Aravis's emulator dressed as the C5
 #   pipeline scan recipes/hardware/gige_scan.yaml --out scan/   # scan.ply, profiles.npz, scan.json
 #   pipeline run recipes/hardware/gige_scan.yaml
 # On the line: set `device:` to the sensor's ID, serial or address, TriggerMode On with the encoder as
 # TriggerSource, and add the cell's plc: block (docs/hardware.md, "Laser profiler").
-schema_version: 2
+schema_version: 3
 name: gige_scan
 seed: 0
 variant:

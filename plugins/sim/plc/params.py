@@ -9,7 +9,7 @@ from pydantic import Field, model_validator
 from earphone_plugins.cellio.mbserver import LOOPBACK_CLIENTS
 from earphone_plugins.cellio.params import DEAD_PEER_BUDGET_S, LinkTiming, bind_problem
 from earphone_plugins.cellio.regmap import RegisterMap
-from pipeline_core.variant import StrictModel
+from pipeline_core.params import StrictModel
 
 
 class SimPorts(StrictModel):
