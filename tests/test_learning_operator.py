@@ -80,10 +80,10 @@ OP = OperatorParams(ready_hold_s=0.1, record_s=0.05)
 def test_operator_loop_records_redoes_skips_and_finishes_with_the_watchdog_kicked(rig):
     state, robot, scene, guard = rig
     keys = ScriptedKeys([(0.0, "r"),    # point 1 not ready yet: ignored
-                         (0.4, "r"),    # point 1 recorded
+                         (0.4, "r", "ready"),    # point 1 recorded
                          (0.3, "x"),    # at point 2: redo point 1
-                         (0.4, "\r"),   # point 1 again (Enter records too)
-                         (0.4, "r"),    # point 2
+                         (0.4, "\r", "ready"),   # point 1 again (Enter records too)
+                         (0.4, "r", "ready"),    # point 2
                          (0.2, "s"),    # point 3 skipped
                          (0.3, "q")])   # finish at point 4
     console = Console(file=io.StringIO(), force_terminal=True, width=120)
@@ -119,7 +119,7 @@ def test_without_gravity_compensation_the_tilt_shows_in_the_record(rig):
     state, robot, scene, guard = rig
     weightless = P.with_tool(P.tool.model_copy(update={"mass_kg": 0.0}))
     r = operator_teach(guard, scene, T_BASE_H, weightless.model_copy(update={"n_points": 1}), OP,
-                       ScriptedKeys([(0.4, "r")]))
+                       ScriptedKeys([(0.4, "r", "ready")]))
     err = np.abs(r.wrench[0] - CONTACT)
     assert err[:3].max() > 0.1  # about m g sin(4°) = 0.24 N
 
@@ -156,11 +156,11 @@ def test_active_teaching_with_an_operator_chooses_the_points_and_redo_presses_ag
 
     state, robot, scene, guard = rig
     plan = ActivePlan(90.0, 0.0, method=method("gpr"), seed=3, n_start=3)
-    keys = ScriptedKeys([(0.4, "r"),    # the plan's first point
+    keys = ScriptedKeys([(0.4, "r", "ready"),    # the plan's first point
                          (0.3, "x"),    # redo it
-                         (0.4, "r"),    # the same point again
-                         (0.4, "r"), (0.4, "r"),
-                         (2.0, "r")])   # after the 4th press the plan's check fits a model (wall time, under load)
+                         (0.4, "r", "ready"),    # the same point again
+                         (0.4, "r", "ready"), (0.4, "r", "ready"),
+                         (0.4, "r", "ready")])   # after the 4th press the plan's check fits a model first
     budget = P.model_copy(update={"n_points": 5})  # every press counts against n_points: the redo's too
     # a key that came too early is ignored: fail in a minute, not after the operator's 600 s
     op = OP.model_copy(update={"max_wait_s": 60.0})
@@ -177,8 +177,8 @@ def test_an_operator_skip_gives_the_point_up_in_the_active_plan(rig):
 
     state, robot, scene, guard = rig
     plan = ActivePlan(90.0, 0.0, method=method("gpr"), seed=3, n_start=3)
-    r = operator_teach(guard, scene, T_BASE_H, P, OP, ScriptedKeys([(0.4, "r"), (0.2, "s"), (0.4, "r"), (0.4, "q")]),
-                       plan=plan)
+    keys = ScriptedKeys([(0.4, "r", "ready"), (0.2, "s"), (0.4, "r", "ready"), (0.4, "q")])
+    r = operator_teach(guard, scene, T_BASE_H, P, OP, keys, plan=plan)
     skipped_phi = r.skipped[0]["phi_deg"]
     assert r.skipped[0]["reason"] == "skipped by the operator" and skipped_phi not in r.phi_deg
     assert plan._index(skipped_phi) in plan.given_up and len(r.phi_deg) == 2

@@ -45,25 +45,34 @@ KEYS = {"r": "record", "\r": "record", "\n": "record", "x": "redo", "s": "skip",
 
 
 class KeySource(Protocol):
-    def poll(self) -> str | None:
-        """The next key pressed since the last poll, or None; never blocks."""
+    def poll(self, ready: bool = False) -> str | None:
+        """The next key pressed since the last poll, or None; never blocks. ``ready``: the view shows READY
+        (what an operator watches before pressing record)."""
         ...
 
 
 class ScriptedKeys:
     """Keys for tests and scripted sessions: ``(delay_s, key)`` pairs, each ``delay_s`` after the previous key
-    (wall clock); ``on_key(key)`` plays the operator's hands (called as a key is delivered)."""
+    (wall clock), or ``(delay_s, key, "ready")``: that long and then as soon as the view shows READY, as an
+    operator who watches it presses (so a loaded machine's slow fit or move does not make a press come early);
+    ``on_key(key)`` plays the operator's hands (called as a key is delivered)."""
 
-    def __init__(self, events: list[tuple[float, str]], on_key: Callable[[str], None] | None = None):
+    def __init__(self, events: list[tuple[float, str] | tuple[float, str, str]],
+                 on_key: Callable[[str], None] | None = None):
+        for e in events:
+            if len(e) == 3 and e[2] != "ready":
+                raise ValueError(f"a scripted key's third item is 'ready', got {e[2]!r}")
         self.events = deque(events)
         self.on_key = on_key
         self._t = time.monotonic()
         self.delivered: list[str] = []
 
-    def poll(self) -> str | None:
+    def poll(self, ready: bool = False) -> str | None:
         if not self.events or time.monotonic() - self._t < self.events[0][0]:
             return None
-        _, key = self.events.popleft()
+        if len(self.events[0]) == 3 and not ready:
+            return None
+        key = self.events.popleft()[1]
         self._t = time.monotonic()
         self.delivered.append(key)
         if self.on_key is not None:
@@ -96,7 +105,7 @@ class TerminalKeys:
         if self._saved is not None:
             termios.tcsetattr(self.stream.fileno(), termios.TCSADRAIN, self._saved)
 
-    def poll(self) -> str | None:
+    def poll(self, ready: bool = False) -> str | None:
         fd = self.stream.fileno()
         if select.select([fd], [], [], 0)[0]:
             return os.read(fd, 1).decode(errors="replace").lower()
@@ -209,7 +218,7 @@ class OperatorSession:
                 if now - t_view >= 1.0 / self.op.view_rate_hz:
                     t_view = now
                     self._show(k, phi, w, pose, F, ready)
-                key = self.keys.poll()
+                key = self.keys.poll(ready=ready)
                 action = KEYS.get(key) if key else None
                 if action == "abort":
                     self.guard.trip("operator_abort", f"the operator aborted at point {k + 1} (φ = {phi:.1f}°)",
