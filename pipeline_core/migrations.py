@@ -25,6 +25,11 @@ class Migration:
     moved: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
+#: the simulated world's scene, moved under sim_ur5's ``scene:`` block in version 3
+_SCENE = ("brace_origin_mm", "brace_yaw_deg", "brace_size_mm", "housing_slots_mm", "housing_pose", "perturb_xy_mm",
+          "perturb_yaw_deg", "housings", "hole_blocked_depth_mm", "nest_xy_mm", "horn_nests_mm", "brace_faults",
+          "horn_dispensing_deg", "scanner_origin_mm", "scanner_rpy_deg", "scanner_calibration_error")
+
 _TOOL = {"tool_mass_kg": "/tool.mass_kg", "tool_com_sensor_mm": "/tool.com_in_sensor_mm",
          "tcp_in_sensor_mm": "/tool.tcp_in_sensor_mm"}
 
@@ -65,8 +70,12 @@ MIGRATIONS: tuple[Migration, ...] = (
         "tool_com_sensor_mm -> tool.com_in_sensor_mm, tcp_in_sensor_mm -> tool.tcp_in_sensor_mm, "
         "sensor_yaw_deg -> tool.sensor_yaw_deg, sensor_wrench_sign -> tool.sensor_wrench_sign; teach's "
         "sensor_yaw_deg and operator.tool_mass_kg, operator.tool_com_sensor_mm, operator.tcp_in_sensor_mm the "
-        "same; move those keys, then write `schema_version: 3` (docs/recipes.md)",
+        "same; and the simulated world's scene (brace, housings, faults, horn nests, scanner mount and "
+        "calibration error) out of sim_ur5's robot keys into its `scene:` block (cell.robot.params.housing_pose "
+        "-> cell.robot.params.scene.housing_pose, ...); move those keys, then write `schema_version: 3` "
+        "(docs/recipes.md, docs/simulation.md)",
         moved={
+            "sim_ur5": {k: f"scene.{k}" for k in _SCENE},
             "six_phase": {**_TOOL, "sensor_yaw_deg": "/tool.sensor_yaw_deg",
                           "sensor_wrench_sign": "/tool.sensor_wrench_sign"},
             "teach": {"sensor_yaw_deg": "/tool.sensor_yaw_deg"},

@@ -4,6 +4,7 @@ draws, replayable from any brace), moving collision boxes, refilled horns, sim t
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -229,12 +230,30 @@ def test_bad_stream_params_say_what_is_expected(params, message):
 
 
 def test_a_scene_key_beside_the_robots_is_refused_with_its_place():
-    with pytest.raises(ValidationError, match=r"housing_pose, perturb_xy_mm: .* under `scene:` "
-                                              r"\(cell\.robot\.params\.scene\.housing_pose"):
-        SimUR5Params(housing_pose="pose1", perturb_xy_mm=0.5)
+    """A recipe that still writes the world's scene beside the robot's keys (schema 2) is refused at its line
+    with each key's place under ``scene:`` (the migration table's sim_ur5 entry)."""
+    from pipeline_core.errors import RecipeError
+    from pipeline_core.plugins import get_plugins
+    from pipeline_core.recipe import load_recipe
+
+    left = Path(__file__).resolve().parents[1] / "recipes" / "left_housing.yaml"
+    with pytest.raises(RecipeError) as ei:
+        load_recipe(left, get_plugins().registry, ["cell.robot.params.housing_pose=pose1",
+                                                   "cell.robot.params.perturb_xy_mm=0.5"], check_files=False)
+    got = [str(i) for i in ei.value.issues]
+    for key in ("housing_pose", "perturb_xy_mm"):
+        assert any(f"'{key}' moved to 'scene.{key}': write it as cell.robot.params.scene.{key}" in g
+                   for g in got), got
     assert SimUR5Params(scene={"housing_pose": "pose1"}).scene.housing_pose == "pose1"
 
 
 def test_overlapping_nests_are_refused_by_name():
     with pytest.raises(UserInputError, match=r"horn_nests_mm: the nests .* overlap"):
         make_cell(scene={"horn_nests_mm": {"left": (-4.0, 20.0), "right": (4.0, 20.0)}})
+
+
+def test_the_migration_table_moves_every_scene_key():
+    from earphone_plugins.sim.params import SimSceneParams
+    from pipeline_core.migrations import moved_keys
+
+    assert moved_keys("sim_ur5") == {k: f"scene.{k}" for k in SimSceneParams.model_fields}

@@ -6,11 +6,12 @@ Units are in the names: ``_mm``, ``_m``, ``_deg``, ``_rad``, ``_s``, ``_n``, ``_
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from pipeline_core.limits import describe, limit
+from pipeline_core.migrations import moved_keys
 from pipeline_core.params import StrictModel
 
 TWO_PI = 2 * math.pi
@@ -128,12 +129,11 @@ class SimSceneParams(StrictModel):
         return next((f for f in self.brace_faults if f.brace == brace), None)
 
 
-#: the scene's keys, for the message that points a key given beside the robot's to its place under ``scene:``
-SCENE_KEYS = frozenset(SimSceneParams.model_fields)
-
-
 class SimUR5Params(StrictModel):
     """The simulated robot, the physics of the world it lives in, and that world's scene (``scene:``)."""
+
+    #: a scene key written beside the robot's is refused with its place under ``scene:`` (the migration table)
+    moved_keys: ClassVar[dict[str, str]] = moved_keys("sim_ur5")
 
     # --- world / physics
     timestep_s: float = Field(0.002, gt=0, le=0.005, description="MuJoCo timestep; must divide the control period "
@@ -182,15 +182,6 @@ class SimUR5Params(StrictModel):
         5.0, gt=0, description="moveUntilContact: force along the motion that is contact")
     contact_timeout_s: float = Field(10.0, gt=0, description="moveUntilContact gives up (returns False) after this")
     protective_stop_force_n: float = Field(150.0, gt=0, description="controller-side protective stop on |F| at the TCP")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _scene_keys_beside(cls, data):
-        misplaced = sorted(SCENE_KEYS & set(data)) if isinstance(data, dict) else []
-        if misplaced:
-            raise ValueError(f"{', '.join(misplaced)}: the world's scene is configured under `scene:` "
-                             f"(cell.robot.params.scene.{misplaced[0]}; docs/simulation.md)")
-        return data
 
     @field_validator("q_home_rad", "joint_kp", "joint_kv", "joint_armature", "joint_torque_limit_nm")
     @classmethod
