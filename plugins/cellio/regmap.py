@@ -20,7 +20,7 @@ MAX_READ_REGISTERS = 125  # Modbus limit of one read holding registers request
 UR_GP_FIRST, UR_GP_LAST = 128, 255  # UR controller general-purpose registers (PDU addresses)
 JOB_ID_MAX = 65535  # job ids are 1..65535 and wrap to 1; 0 means "none"
 #: the matcher's labels in register order: the one-nest cell's three first (their addresses unchanged),
-#: then the two-nest line's horns (issue 14), slots 3 and 4
+#: then the two-nest line's horns, slots 3 and 4
 DEFAULT_POSE_SLOTS = ("left_housing", "right_housing", "horn", "horn_left", "horn_right")
 
 

@@ -16,7 +16,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-#: the line's targets (issue 14), shown beside the counters
+#: the line's targets, shown beside the counters
 TARGETS = {"takt_s": 2.0, "cycle_s": 3.0, "success_pct": 99.5}
 #: the executor publishes at most every 20 ms of robot time; the page keeps this much of the wrench
 WRENCH_WINDOW_S = 6.0
