@@ -106,7 +106,7 @@ class RecipeSetup:
             stages = {ref.kind: (ref, prm) for ref, prm in zip(loaded.recipe.stages, loaded.stage_params)}
             model_file = (loaded.recipe_dir / stages["regressor"][1].model).resolve()
             self._cache[side] = {
-                "variant": loaded.recipe.variant, "executor": stages["phase_executor"][1],
+                "variant": loaded.recipe.variant, "tool": loaded.recipe.tool, "executor": stages["phase_executor"][1],
                 "guard": loaded.guard_params, "robot": loaded.backend_params["robot"],
                 "ft_sensor": loaded.backend_params["ft_sensor"], "laser": loaded.backend_params["line_scanner"],
                 "model": load_predictor(model_file, methods_of(get_plugins())),
@@ -143,7 +143,7 @@ def trial(seed: int, *, fault: str | None = None, blind: bool = False, setup: Re
         t_fault = float(rng.uniform(0.3, 1.3))
         sensor = FaultySensor(backends.make_ft_sensor(fp, bctx), robot, fault if fault != "jammed" else None,
                               t_fault)
-        loaded = SimpleNamespace(recipe=SimpleNamespace(variant=variant))
+        loaded = SimpleNamespace(recipe=SimpleNamespace(variant=variant, tool=cfg["tool"]))
         ctx = RunContext(loaded, out_dir / f"trial{seed}", seed, {"robot": robot, "ft_sensor": sensor})
         ctx.stage = get_plugins().registry.stage("phase_executor", "six_phase")  # its metrics, as the engine does
         ctx.guard = WrenchGuard(cfg["guard"], robot, sensor, ctx.state)
