@@ -21,39 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from earphone_plugins.sim.trajectory import trapezoid
 from pipeline_core import transforms as tf
 
 from .controller import ScriptError
 
 FORCE_GAIN_M_S_PER_N = 0.01
-
-
-def trapezoid(dist: float, vmax: float, amax: float):
-    """(duration, s(t) in [0, 1]) of a rest-to-rest profile over ``dist``."""
-    if dist < 1e-12:
-        return 0.0, lambda t: 1.0
-    vmax, amax = max(vmax, 1e-9), max(amax, 1e-9)
-    ta = vmax / amax
-    if amax * ta * ta >= dist:
-        ta = math.sqrt(dist / amax)
-        vmax = amax * ta
-    tc = (dist - amax * ta * ta) / vmax
-    total = 2 * ta + tc
-
-    def s(t: float) -> float:
-        if t <= 0:
-            return 0.0
-        if t < ta:
-            x = 0.5 * amax * t * t
-        elif t < ta + tc:
-            x = 0.5 * amax * ta * ta + vmax * (t - ta)
-        elif t < total:
-            x = dist - 0.5 * amax * (total - t) ** 2
-        else:
-            x = dist
-        return x / dist
-
-    return total, s
 
 
 class Move:
